@@ -1,0 +1,171 @@
+/* api.c: the public entry points: argument checks, errors, lifetime. */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <omp.h>
+
+#include "internal.h"
+
+static __thread char last_error[512];
+
+void weir_set_error(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(last_error, sizeof(last_error), fmt, ap);
+    va_end(ap);
+}
+
+const char *weir_last_error(void)
+{
+    return last_error;
+}
+
+static int check_params(const weir_params *p)
+{
+    if (!(p->particle_radius > 0.0)) {
+        weir_set_error("particle_radius must be > 0 (got %g)", p->particle_radius);
+        return 1;
+    }
+    if (!(p->time_step > 0.0) || !(p->rest_density > 0.0) || !(p->mass > 0.0)) {
+        weir_set_error("time_step, rest_density and mass must be > 0 (got %g, %g, %g)",
+                       p->time_step, p->rest_density, p->mass);
+        return 1;
+    }
+    if (!(p->density_error > 0.0) || !(p->viscosity >= 0.0) || p->min_iterations < 1
+        || p->max_iterations < p->min_iterations || p->threads < 0) {
+        weir_set_error("need density_error > 0, viscosity >= 0, 1 <= min_iterations <= "
+                       "max_iterations, threads >= 0");
+        return 1;
+    }
+    for (int k = 0; k < 3; k++)
+        if (!(p->box_max[k] > p->box_min[k])) {
+            weir_set_error("container max must exceed min on axis %c", "xyz"[k]);
+            return 1;
+        }
+    return 0;
+}
+
+weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
+{
+    if (check_params(params))
+        return NULL;
+    if (capacity < 0 || capacity > INT32_MAX - 1) {
+        weir_set_error("particle count %lld out of range", (long long)capacity);
+        return NULL;
+    }
+    weir_sim *s = calloc(1, sizeof(weir_sim));
+    if (!s) {
+        weir_set_error("out of memory");
+        return NULL;
+    }
+    s->prm = *params;
+    s->capacity = capacity;
+    s->ker = kernel_make(4.0 * params->particle_radius);
+    s->threads = params->threads > 0 ? params->threads : omp_get_max_threads();
+    s->delta = pcisph_delta(&s->prm, &s->ker);
+    walls_init(s);
+    s->partial = calloc((size_t)s->threads * WEIR_PAD, sizeof(double));
+    s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));
+    s->nl.cap = 40 * capacity + 1024;
+    s->nl.indices = malloc(sizeof(int32_t) * s->nl.cap);
+    if (!s->partial || !s->nl.offsets || !s->nl.indices) {
+        weir_set_error("out of memory for %lld particles", (long long)capacity);
+        weir_sim_free(s);
+        return NULL;
+    }
+    if (grid_init(s)) {
+        weir_sim_free(s);
+        return NULL;
+    }
+    return s;
+}
+
+void weir_sim_free(weir_sim *s)
+{
+    if (!s)
+        return;
+    grid_free(&s->grid);
+    free(s->nl.offsets);
+    free(s->nl.indices);
+    free(s->partial);
+    free(s);
+}
+
+double weir_sim_delta(const weir_sim *s)
+{
+    return s->delta;
+}
+
+static int check_particles(const weir_sim *s, const weir_particles *p)
+{
+    if (p->n < 0 || p->n > s->capacity) {
+        weir_set_error("%lld particles but the simulation was made for %lld",
+                       (long long)p->n, (long long)s->capacity);
+        return 1;
+    }
+    if (!p->pos || !p->vel || !p->density || !p->pressure || !p->id || !p->pred
+        || !p->acc_ext || !p->acc_p) {
+        weir_set_error("a particle array is NULL");
+        return 1;
+    }
+    return 0;
+}
+
+int weir_sim_step(weir_sim *s, weir_particles *p, weir_stats *st)
+{
+    if (check_particles(s, p))
+        return 1;
+    return pcisph_step(s, p, st);
+}
+
+int weir_sim_neighbors(weir_sim *s, weir_particles *p, int32_t *offsets, int32_t *indices,
+                       int64_t capacity)
+{
+    if (check_particles(s, p))
+        return 1;
+    grid_sort(s, p);
+    if (grid_neighbors(s, p))
+        return 1;
+    int64_t total = s->nl.offsets[p->n];
+    if (total > capacity) {
+        weir_set_error("%lld neighbour pairs do not fit in %lld entries",
+                       (long long)total, (long long)capacity);
+        return 1;
+    }
+    memcpy(offsets, s->nl.offsets, sizeof(int32_t) * (p->n + 1));
+    memcpy(indices, s->nl.indices, sizeof(int32_t) * total);
+    return 0;
+}
+
+int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw)
+{
+    if (!(h > 0.0)) {
+        weir_set_error("support radius must be > 0 (got %g)", h);
+        return 1;
+    }
+    kernel_t k = kernel_make(h);
+    for (int64_t i = 0; i < n; i++) {
+        float ri = (float)r[i];
+        w[i] = kernel_w(&k, ri);
+        dw[i] = ri > 0.0f ? kernel_grad_scale(&k, ri) * ri : 0.0;
+    }
+    return 0;
+}
+
+int weir_wall_tables(const weir_sim *s, const double *dist, int64_t n, double *density,
+                     double *force)
+{
+    float mid[3];
+    for (int k = 0; k < 3; k++)
+        mid[k] = (float)(0.5 * (s->prm.box_min[k] + s->prm.box_max[k]));
+    for (int64_t i = 0; i < n; i++) {
+        /* a point dist above the floor, centred in x and y */
+        float z = (float)(s->prm.box_min[2] + dist[i]), g[3];
+        density[i] = walls_density(s, mid[0], mid[1], z);
+        walls_gradient(s, mid[0], mid[1], z, g);
+        force[i] = g[2];
+    }
+    return 0;
+}

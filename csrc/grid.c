@@ -1,0 +1,223 @@
+/* grid.c: uniform grid with cell size h, z-order (Morton) sort, neighbour lists.
+ *
+ * Paper section 5.1 (after Ihmsen et al. 2011): particles are sorted by the
+ * z-order index of their cell every step, and the permutation is applied to
+ * every per-particle array, so neighbours sit close in memory. The cells are
+ * ranked by their Morton code once; each step is then a stable counting sort
+ * over the ranks (count, prefix sum, fill), which also yields each cell's
+ * range of particles. The neighbour list (CSR, self excluded) is built from
+ * the positions at the start of the step and reused by all PCISPH iterations,
+ * as the paper does (section 4.1).
+ */
+#include <stdlib.h>
+#include <string.h>
+#include <omp.h>
+
+#include "internal.h"
+
+/* Spread the low 21 bits of v so that two zero bits separate each. */
+static uint64_t spread3(uint64_t v)
+{
+    v &= 0x1fffff;
+    v = (v | v << 32) & 0x1f00000000ffffULL;
+    v = (v | v << 16) & 0x1f0000ff0000ffULL;
+    v = (v | v << 8) & 0x100f00f00f00f00fULL;
+    v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+    v = (v | v << 2) & 0x1249249249249249ULL;
+    return v;
+}
+
+typedef struct {
+    uint64_t code;
+    int64_t cell;
+} cell_code;
+
+static int cmp_code(const void *a, const void *b)
+{
+    uint64_t x = ((const cell_code *)a)->code, y = ((const cell_code *)b)->code;
+    return (x > y) - (x < y);
+}
+
+int grid_init(weir_sim *s)
+{
+    grid_t *g = &s->grid;
+    double h = 4.0 * s->prm.particle_radius;
+    g->ncells = 1;
+    for (int k = 0; k < 3; k++) {
+        double ext = s->prm.box_max[k] - s->prm.box_min[k];
+        g->dims[k] = (int32_t)(ext / h) + 1;
+        g->origin[k] = (float)s->prm.box_min[k];
+        g->ncells *= g->dims[k];
+    }
+    g->inv_cell = (float)(1.0 / h);
+    if (g->ncells > INT32_MAX - 1 || g->dims[0] > (1 << 21) || g->dims[1] > (1 << 21)
+        || g->dims[2] > (1 << 21)) {
+        weir_set_error("container of %d x %d x %d cells is too large for particle radius %g",
+                       g->dims[0], g->dims[1], g->dims[2], s->prm.particle_radius);
+        return 1;
+    }
+    int64_t n = s->capacity > 0 ? s->capacity : 1;
+    g->rank = malloc(sizeof(int32_t) * g->ncells);
+    g->start = malloc(sizeof(int32_t) * (g->ncells + 1));
+    g->key = malloc(sizeof(int32_t) * n);
+    g->perm = malloc(sizeof(int32_t) * n);
+    g->itmp = malloc(sizeof(int32_t) * n);
+    cell_code *cc = malloc(sizeof(cell_code) * g->ncells);
+    if (!g->rank || !g->start || !g->key || !g->perm || !g->itmp || !cc) {
+        free(cc);
+        weir_set_error("out of memory for a grid of %lld cells and %lld particles",
+                       (long long)g->ncells, (long long)n);
+        return 1;
+    }
+    for (int64_t c = 0; c < g->ncells; c++) {
+        int64_t ix = c % g->dims[0], iy = (c / g->dims[0]) % g->dims[1];
+        int64_t iz = c / ((int64_t)g->dims[0] * g->dims[1]);
+        cc[c].code = spread3(ix) | spread3(iy) << 1 | spread3(iz) << 2;
+        cc[c].cell = c;
+    }
+    qsort(cc, g->ncells, sizeof(cell_code), cmp_code);
+    for (int64_t r = 0; r < g->ncells; r++)
+        g->rank[cc[r].cell] = (int32_t)r;
+    free(cc);
+    return 0;
+}
+
+void grid_free(grid_t *g)
+{
+    free(g->rank);
+    free(g->start);
+    free(g->key);
+    free(g->perm);
+    free(g->itmp);
+}
+
+static inline int32_t cell_coord(const grid_t *g, float x, int k)
+{
+    int32_t c = (int32_t)((x - g->origin[k]) * g->inv_cell);
+    return c < 0 ? 0 : (c >= g->dims[k] ? g->dims[k] - 1 : c);
+}
+
+static inline int64_t cell_linear(const grid_t *g, int32_t ix, int32_t iy, int32_t iz)
+{
+    return ix + (int64_t)g->dims[0] * (iy + (int64_t)g->dims[1] * iz);
+}
+
+/* Gather src[perm[k]] into tmp, then copy back: applies the sort to one row. */
+static void permute_f(const grid_t *g, float *a, float *tmp, int64_t n, int threads)
+{
+    const int32_t *perm = g->perm;
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int64_t k = 0; k < n; k++)
+        tmp[k] = a[perm[k]];
+    memcpy(a, tmp, sizeof(float) * n);
+}
+
+void grid_sort(weir_sim *s, weir_particles *p)
+{
+    grid_t *g = &s->grid;
+    int64_t n = p->n;
+    const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+    for (int64_t i = 0; i < n; i++)
+        g->key[i] = g->rank[cell_linear(g, cell_coord(g, x[i], 0), cell_coord(g, y[i], 1),
+                                        cell_coord(g, z[i], 2))];
+    /* Stable counting sort over the ranks; start[] ends as each cell's first slot. */
+    memset(g->start, 0, sizeof(int32_t) * (g->ncells + 1));
+    for (int64_t i = 0; i < n; i++)
+        g->start[g->key[i] + 1]++;
+    for (int64_t c = 0; c < g->ncells; c++)
+        g->start[c + 1] += g->start[c];
+    for (int64_t i = 0; i < n; i++)
+        g->perm[g->start[g->key[i]]++] = (int32_t)i;
+    for (int64_t c = g->ncells; c > 0; c--)
+        g->start[c] = g->start[c - 1];
+    g->start[0] = 0;
+
+    float *ftmp = p->pred;  /* scratch row, overwritten by the predictor later */
+    for (int k = 0; k < 3; k++) {
+        permute_f(g, p->pos + k * n, ftmp, n, s->threads);
+        permute_f(g, p->vel + k * n, ftmp, n, s->threads);
+    }
+    permute_f(g, p->density, ftmp, n, s->threads);
+    permute_f(g, p->pressure, ftmp, n, s->threads);
+    const int32_t *perm = g->perm;
+    int32_t *itmp = g->itmp;
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+    for (int64_t k = 0; k < n; k++)
+        itmp[k] = p->id[perm[k]];
+    memcpy(p->id, itmp, sizeof(int32_t) * n);
+}
+
+/* Visit the neighbours j != i of particle i with |x_i - x_j| < h. With
+ * FILL == 0 only count them; else write them to out. Returns the count. */
+static inline int32_t scan_cells(const grid_t *g, const float *x, const float *y,
+                                 const float *z, int64_t i, float h2, int32_t *out, int fill)
+{
+    float xi = x[i], yi = y[i], zi = z[i];
+    int32_t cx = cell_coord(g, xi, 0), cy = cell_coord(g, yi, 1), cz = cell_coord(g, zi, 2);
+    int32_t count = 0;
+    for (int32_t iz = cz - 1; iz <= cz + 1; iz++) {
+        if (iz < 0 || iz >= g->dims[2])
+            continue;
+        for (int32_t iy = cy - 1; iy <= cy + 1; iy++) {
+            if (iy < 0 || iy >= g->dims[1])
+                continue;
+            for (int32_t ix = cx - 1; ix <= cx + 1; ix++) {
+                if (ix < 0 || ix >= g->dims[0])
+                    continue;
+                int32_t r = g->rank[cell_linear(g, ix, iy, iz)];
+                for (int32_t j = g->start[r]; j < g->start[r + 1]; j++) {
+                    float dx = xi - x[j], dy = yi - y[j], dz = zi - z[j];
+                    float d2 = dx * dx + dy * dy + dz * dz;
+                    if (d2 < h2 && j != i) {
+                        if (fill)
+                            out[count] = j;
+                        count++;
+                    }
+                }
+            }
+        }
+    }
+    return count;
+}
+
+/* Build the CSR neighbour list of the (sorted) positions; grows the index
+ * array only when a denser state than ever before needs it. */
+int grid_neighbors(weir_sim *s, const weir_particles *p)
+{
+    const grid_t *g = &s->grid;
+    nlist_t *nl = &s->nl;
+    int64_t n = p->n;
+    const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
+    float h2 = s->ker.h2;
+    int32_t *off = nl->offsets;
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+    for (int64_t i = 0; i < n; i++)
+        off[i + 1] = scan_cells(g, x, y, z, i, h2, NULL, 0);
+    off[0] = 0;
+    int64_t total = 0;
+    for (int64_t i = 0; i < n; i++) {
+        total += off[i + 1];
+        if (total > INT32_MAX) {
+            weir_set_error("more than 2^31 neighbour pairs (%lld particles): the fluid is "
+                           "far too compressed or too large", (long long)n);
+            return 1;
+        }
+        off[i + 1] = (int32_t)total;
+    }
+    if (total > nl->cap) {
+        int64_t cap = total + total / 4 + 1024;
+        int32_t *idx = realloc(nl->indices, sizeof(int32_t) * cap);
+        if (!idx) {
+            weir_set_error("out of memory for %lld neighbour pairs", (long long)total);
+            return 1;
+        }
+        nl->indices = idx;
+        nl->cap = cap;
+    }
+    int32_t *idx = nl->indices;
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+    for (int64_t i = 0; i < n; i++)
+        scan_cells(g, x, y, z, i, h2, idx + off[i], 1);
+    return 0;
+}

@@ -1,0 +1,71 @@
+/* internal.h: the simulation object and the units that share it. */
+#ifndef WEIR_INTERNAL_H
+#define WEIR_INTERNAL_H
+
+#include "weir.h"
+#include "kernel.h"
+
+#define WEIR_WALL_SAMPLES 512   /* table entries over 0 <= distance <= h */
+#define WEIR_EDGE_SAMPLES 64    /* per axis of the edge tables */
+#define WEIR_PAD 8              /* doubles per thread slot: no false sharing */
+
+typedef struct {
+    int32_t dims[3];            /* cells per axis, cell size h */
+    int64_t ncells;
+    float origin[3];
+    float inv_cell;
+    int32_t *rank;              /* linear cell index -> z-order rank */
+    int32_t *start;             /* (ncells + 1) first particle of each rank */
+    int32_t *key;               /* (capacity) rank of each particle's cell */
+    int32_t *perm;              /* (capacity) sorted slot -> old index */
+    int32_t *itmp;              /* (capacity) scratch for int arrays */
+} grid_t;
+
+typedef struct {
+    int32_t *offsets;           /* (capacity + 1) CSR */
+    int32_t *indices;
+    int64_t cap;                /* entries allocated in indices */
+} nlist_t;
+
+struct weir_sim {
+    weir_params prm;
+    kernel_t ker;
+    int64_t capacity;
+    int threads;
+    double delta;               /* PCISPH pressure coefficient */
+    double wall_step;           /* table spacing in distance */
+    float wall_rho[WEIR_WALL_SAMPLES + 1];   /* m * sum W over a wall */
+    float wall_grad[WEIR_WALL_SAMPLES + 1];  /* m * |sum grad W| toward a wall */
+    float wall_mnn[WEIR_WALL_SAMPLES + 1];   /* m sum |g| dn^2: normal part of M */
+    float wall_mtt[WEIR_WALL_SAMPLES + 1];   /* m sum |g| dt^2: tangential part */
+    double edge_step;
+    /* quarter-space beyond two faces, over (distance a, distance b) */
+    float edge_rho[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];
+    float edge_grad[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];  /* along a */
+    float edge_mnn[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* M along a, a */
+    float edge_mtt[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* along the edge */
+    float edge_mab[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* a, b */
+    grid_t grid;
+    nlist_t nl;
+    double *partial;            /* (threads * WEIR_PAD) reduction slots */
+};
+
+void weir_set_error(const char *fmt, ...);
+
+/* grid.c */
+int grid_init(weir_sim *s);
+void grid_free(grid_t *g);
+void grid_sort(weir_sim *s, weir_particles *p);
+int grid_neighbors(weir_sim *s, const weir_particles *p);
+
+/* walls.c */
+void walls_init(weir_sim *s);
+float walls_density(const weir_sim *s, float x, float y, float z);
+void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
+void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
+
+/* pcisph.c */
+double pcisph_delta(const weir_params *prm, const kernel_t *ker);
+int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st);
+
+#endif

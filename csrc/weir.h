@@ -1,0 +1,75 @@
+/* weir.h: Weir's public C API.
+ *
+ * The text between the cdef markers is also what build.py hands to cffi's
+ * cdef(), so the C side and the Python side cannot drift apart. Keep it plain
+ * C declarations: no macros, no includes inside the markers.
+ *
+ * Particle memory is owned by the caller (numpy): every per-particle array is
+ * a structure-of-arrays view, vectors stored as (3, n) rows x, y, z. The
+ * simulation object owns only scratch space (grid tables, sort buffers,
+ * neighbour lists). Every function returning int gives 0 on success and a
+ * non-zero code on failure; weir_last_error() then holds the message.
+ */
+#ifndef WEIR_H
+#define WEIR_H
+
+#include <stdint.h>
+
+/* cdef-begin */
+typedef struct weir_sim weir_sim;
+
+typedef struct {
+    double particle_radius;   /* r [m]; rest spacing 2r, support radius h = 4r */
+    double rest_density;      /* rho0 [kg/m^3] */
+    double mass;              /* fluid particle mass [kg] */
+    double time_step;         /* dt [s], constant */
+    double gravity[3];        /* [m/s^2] */
+    double viscosity;         /* XSPH coefficient epsilon, dimensionless */
+    double density_error;     /* PCISPH threshold on the mean compression */
+    int32_t min_iterations;
+    int32_t max_iterations;
+    int32_t clamp_pressure;   /* 1: keep p >= 0 (free-surface tension off) */
+    int32_t threads;          /* 0: all cores */
+    double box_min[3];        /* container interior [m] */
+    double box_max[3];
+} weir_params;
+
+typedef struct {
+    int64_t n;
+    float *pos;               /* (3, n) positions [m] */
+    float *vel;               /* (3, n) velocities [m/s] */
+    float *density;           /* (n) [kg/m^3] */
+    float *pressure;          /* (n) [Pa] */
+    int32_t *id;              /* (n) follows each particle across sorts */
+    float *pred;              /* (3, n) scratch: predicted positions */
+    float *acc_ext;           /* (3, n) scratch: non-pressure acceleration */
+    float *acc_p;             /* (3, n) scratch: pressure acceleration */
+} weir_particles;
+
+typedef struct {
+    int32_t iterations;       /* PCISPH corrections this step */
+    int32_t threads;          /* OpenMP threads used */
+    double avg_density_error; /* mean of max(rho* - rho0, 0) / rho0 */
+    double max_density_error; /* max of (rho* - rho0) / rho0 */
+    double max_speed;         /* [m/s] after integration */
+    int64_t neighbor_pairs;   /* directed fluid-fluid pairs */
+    double t_sort;            /* seconds per phase */
+    double t_neighbors;
+    double t_forces;
+    double t_solve;
+    double t_integrate;
+} weir_stats;
+
+const char *weir_last_error(void);
+weir_sim *weir_sim_new(const weir_params *params, int64_t capacity);
+void weir_sim_free(weir_sim *sim);
+double weir_sim_delta(const weir_sim *sim);
+int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
+int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
+                       int32_t *indices, int64_t capacity);
+int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw);
+int weir_wall_tables(const weir_sim *sim, const double *dist, int64_t n,
+                     double *density, double *force);
+/* cdef-end */
+
+#endif

@@ -1,0 +1,290 @@
+"""Thin wrapper over the C core; the only module that imports the extension.
+
+Every array handed to C is checked for dtype, shape and C-contiguity first:
+``ffi.from_buffer`` would otherwise reinterpret the bytes of a wrong array.
+Particle memory is owned by numpy; vectors are structure-of-arrays views of
+shape (3, n) (rows x, y, z).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._weir_core import ffi, lib
+from .errors import WeirError
+
+
+class SimulationError(WeirError):
+    """The simulation cannot go on (for example it blew up)."""
+
+
+def check_array(name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True) -> None:
+    """Raise ``WeirError`` unless ``a`` is a C-contiguous ndarray of ``dtype``
+    and ``shape`` (``-1`` in ``shape`` matches any length), writeable if asked."""
+    if not isinstance(a, np.ndarray):
+        raise WeirError(f"{name}: expected a numpy array, got {type(a).__name__}")
+    if a.dtype != np.dtype(dtype):
+        raise WeirError(f"{name}: expected dtype {np.dtype(dtype)}, got {a.dtype}")
+    if a.ndim != len(shape) or any(s != -1 and s != t for s, t in zip(shape, a.shape)):
+        want = str(tuple("any" if s == -1 else s for s in shape)).replace("'", "")
+        raise WeirError(f"{name}: expected shape {want}, got {a.shape}")
+    if not a.flags.c_contiguous:
+        raise WeirError(f"{name}: array must be C-contiguous (use np.ascontiguousarray)")
+    if writeable and not a.flags.writeable:
+        raise WeirError(f"{name}: array must be writeable")
+
+
+def _ptr(ctype: str, name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True):
+    check_array(name, a, dtype, shape, writeable)
+    return ffi.cast(ctype, ffi.from_buffer(a, require_writable=writeable))
+
+
+def _check(status: int) -> None:
+    if status != 0:
+        raise SimulationError(ffi.string(lib.weir_last_error()).decode())
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """Parameters of the PCISPH solver, SI units.
+
+    particle_radius : r in m; rest spacing 2r, support radius h = 4r.
+    time_step : dt in s (constant).
+    rest_density : rho0 in kg/m^3.
+    viscosity : XSPH coefficient epsilon (dimensionless, 0 = inviscid).
+    density_error : PCISPH threshold on the mean compression (fraction).
+    min_iterations, max_iterations : bounds on the PCISPH corrections per step.
+    gravity : acceleration in m/s^2 (Z up).
+    box_min, box_max : container interior in m.
+    threads : OpenMP threads, 0 = all cores.
+    clamp_pressure : keep pressures >= 0 (prevents free-surface clumping).
+    mass : particle mass in kg; None derives rho0 * (2r)^3.
+    """
+
+    particle_radius: float
+    time_step: float
+    box_min: tuple[float, float, float]
+    box_max: tuple[float, float, float]
+    rest_density: float = 1000.0
+    viscosity: float = 0.01
+    density_error: float = 0.01
+    min_iterations: int = 3
+    max_iterations: int = 50
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    threads: int = 0
+    clamp_pressure: bool = True
+    mass: float | None = None
+
+    @property
+    def spacing(self) -> float:
+        """Rest spacing d = 2r in m."""
+        return 2.0 * self.particle_radius
+
+    @property
+    def support_radius(self) -> float:
+        """Kernel support h = 4r in m."""
+        return 4.0 * self.particle_radius
+
+    @property
+    def particle_mass(self) -> float:
+        """Mass in kg (rho0 d^3 unless given)."""
+        return self.mass if self.mass is not None else self.rest_density * self.spacing**3
+
+    def to_c(self):
+        c = ffi.new("weir_params *")
+        c.particle_radius = self.particle_radius
+        c.rest_density = self.rest_density
+        c.mass = self.particle_mass
+        c.time_step = self.time_step
+        c.viscosity = self.viscosity
+        c.density_error = self.density_error
+        c.min_iterations = self.min_iterations
+        c.max_iterations = self.max_iterations
+        c.clamp_pressure = int(bool(self.clamp_pressure))
+        c.threads = self.threads
+        for k in range(3):
+            c.gravity[k] = self.gravity[k]
+            c.box_min[k] = self.box_min[k]
+            c.box_max[k] = self.box_max[k]
+        return c
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """What one step reports; times in seconds."""
+
+    iterations: int
+    threads: int
+    avg_density_error: float
+    max_density_error: float
+    max_speed: float
+    neighbor_pairs: int
+    times: dict = field(default_factory=dict)
+
+
+# Bytes the solver needs per fluid particle: numpy arrays (pos, vel, pred,
+# acc_ext, acc_p: 12 each; density, pressure, id: 4 each) plus C scratch
+# (sort key, permutation, temp: 12; neighbour offsets 4, about 40 neighbours
+# of 4 bytes with head room).
+BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 12 + 4 + 48 * 4
+BYTES_PER_CELL = 12
+
+
+def estimate_bytes(n: int, params: SolverParams) -> int:
+    """Memory in bytes a solver with n fluid particles needs (an estimate)."""
+    h = params.support_radius
+    cells = 1
+    for lo, hi in zip(params.box_min, params.box_max):
+        cells *= int(np.ceil((hi - lo) / h)) + 1
+    return n * BYTES_PER_PARTICLE + cells * BYTES_PER_CELL
+
+
+def available_bytes() -> int:
+    """Memory the OS can give us now (MemAvailable), in bytes."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+
+
+class Solver:
+    """A PCISPH simulation of n fluid particles in a box container.
+
+    Parameters
+    ----------
+    params : SolverParams
+    positions : (n, 3) array_like, m
+    velocities : (n, 3) array_like, m/s, optional (zero)
+    ids : (n,) int array_like, optional (0 .. n-1)
+
+    The state lives in ``pos``/``vel`` (3, n) float32, ``density``,
+    ``pressure`` (n,) float32 and ``ids`` (n,) int32. Particles are re-sorted
+    in z-order every step: use ``ids`` to follow one.
+    """
+
+    def __init__(self, params: SolverParams, positions, velocities=None, ids=None):
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
+        n = positions.shape[0]
+        self.params = params
+        self.n = n
+        self.pos = np.ascontiguousarray(positions.T, dtype=np.float32)
+        self.vel = np.zeros((3, n), np.float32)
+        if velocities is not None:
+            velocities = np.asarray(velocities, dtype=np.float64)
+            if velocities.shape != (n, 3):
+                raise WeirError(f"velocities: expected shape ({n}, 3), got {velocities.shape}")
+            self.vel[:] = velocities.T
+        self.ids = np.arange(n, dtype=np.int32) if ids is None else np.array(ids, dtype=np.int32)
+        if self.ids.shape != (n,):
+            raise WeirError(f"ids: expected shape ({n},), got {self.ids.shape}")
+        self.density = np.full(n, params.rest_density, np.float32)
+        self.pressure = np.zeros(n, np.float32)
+        self._pred = np.zeros((3, n), np.float32)
+        self._acc_ext = np.zeros((3, n), np.float32)
+        self._acc_p = np.zeros((3, n), np.float32)
+        sim = lib.weir_sim_new(params.to_c(), n)
+        if sim == ffi.NULL:
+            raise WeirError(ffi.string(lib.weir_last_error()).decode())
+        self._sim = ffi.gc(sim, lib.weir_sim_free)
+
+    def _particles(self):
+        n = self.n
+        p = ffi.new("weir_particles *")
+        p.n = n
+        p.pos = _ptr("float *", "pos", self.pos, np.float32, (3, n))
+        p.vel = _ptr("float *", "vel", self.vel, np.float32, (3, n))
+        p.density = _ptr("float *", "density", self.density, np.float32, (n,))
+        p.pressure = _ptr("float *", "pressure", self.pressure, np.float32, (n,))
+        p.id = _ptr("int32_t *", "ids", self.ids, np.int32, (n,))
+        p.pred = _ptr("float *", "pred", self._pred, np.float32, (3, n))
+        p.acc_ext = _ptr("float *", "acc_ext", self._acc_ext, np.float32, (3, n))
+        p.acc_p = _ptr("float *", "acc_p", self._acc_p, np.float32, (3, n))
+        return p
+
+    @property
+    def delta(self) -> float:
+        """PCISPH's precomputed pressure coefficient delta (Pa per kg/m^3)."""
+        return lib.weir_sim_delta(self._sim)
+
+    def step(self) -> StepStats:
+        """Advance one time step (Algorithm 1)."""
+        s = ffi.new("weir_stats *")
+        _check(lib.weir_sim_step(self._sim, self._particles(), s))
+        return StepStats(
+            iterations=s.iterations,
+            threads=s.threads,
+            avg_density_error=s.avg_density_error,
+            max_density_error=s.max_density_error,
+            max_speed=s.max_speed,
+            neighbor_pairs=s.neighbor_pairs,
+            times={
+                "sort": s.t_sort,
+                "neighbors": s.t_neighbors,
+                "forces": s.t_forces,
+                "solve": s.t_solve,
+                "integrate": s.t_integrate,
+            },
+        )
+
+    def neighbors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sort the particles and build the neighbour list of the current positions.
+
+        Returns CSR arrays ``offsets`` (n + 1,) and ``indices``: the
+        neighbours of particle i (excluding i) are
+        ``indices[offsets[i]:offsets[i + 1]]``, positions into the re-sorted
+        arrays.
+        """
+        n = self.n
+        offsets = np.zeros(n + 1, np.int32)
+        cap = max(64 * n, 1)
+        indices = np.zeros(cap, np.int32)
+        _check(lib.weir_sim_neighbors(
+            self._sim, self._particles(),
+            _ptr("int32_t *", "offsets", offsets, np.int32, (n + 1,)),
+            _ptr("int32_t *", "indices", indices, np.int32, (cap,)), cap))
+        return offsets, indices[: offsets[-1]].copy()
+
+    def wall_tables(self, dist) -> tuple[np.ndarray, np.ndarray]:
+        """Wall weight tables at distances ``dist`` (m) from one wall.
+
+        Returns the density a wall contributes (kg/m^3) and the magnitude of
+        the summed kernel gradient toward it times the mass (kg/m^4).
+        """
+        dist = np.ascontiguousarray(dist, dtype=np.float64)
+        n = dist.size
+        rho = np.zeros(n, np.float64)
+        g = np.zeros(n, np.float64)
+        _check(lib.weir_wall_tables(
+            self._sim, _ptr("double *", "dist", dist, np.float64, (n,), writeable=False), n,
+            _ptr("double *", "density", rho, np.float64, (n,)),
+            _ptr("double *", "force", g, np.float64, (n,))))
+        return rho, g
+
+    def positions(self) -> np.ndarray:
+        """Positions as an (n, 3) float32 copy."""
+        return np.ascontiguousarray(self.pos.T)
+
+    def velocities(self) -> np.ndarray:
+        """Velocities as an (n, 3) float32 copy."""
+        return np.ascontiguousarray(self.vel.T)
+
+
+def kernel(r, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic spline W(r) and dW/dr (1/m^3, 1/m^4) for distances ``r`` (m), support h."""
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    n = r.size
+    w = np.zeros(n, np.float64)
+    dw = np.zeros(n, np.float64)
+    _check(lib.weir_kernel(
+        h, _ptr("double *", "r", r.reshape(-1), np.float64, (n,), writeable=False), n,
+        _ptr("double *", "w", w, np.float64, (n,)),
+        _ptr("double *", "dw", dw, np.float64, (n,))))
+    return w.reshape(r.shape), dw.reshape(r.shape)

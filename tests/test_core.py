@@ -1,0 +1,144 @@
+"""The C core's building blocks: kernel, neighbour search, wrapper checks."""
+import numpy as np
+import pytest
+
+from weir.core import Solver, SolverParams, WeirError, check_array, kernel
+
+H = 0.05
+
+
+def test_kernel_integrates_to_one():
+    r = np.linspace(0.0, H, 200001)
+    w, _ = kernel(r, H)
+    integral = np.trapz(4.0 * np.pi * r**2 * w, r)
+    assert abs(integral - 1.0) < 1e-3
+
+
+def test_kernel_zero_at_and_beyond_support_and_nonnegative():
+    w, dw = kernel(np.array([H, 1.0001 * H, 2 * H, 10 * H]), H)
+    assert np.all(w == 0.0) and np.all(dw == 0.0)
+    w, _ = kernel(np.linspace(0, H, 1001), H)
+    assert np.all(w >= 0.0)
+    assert w[0] == pytest.approx(8.0 / (np.pi * H**3), rel=1e-6)
+
+
+def test_kernel_gradient_matches_finite_differences():
+    r = np.linspace(0.05 * H, 0.95 * H, 50)
+    eps = 1e-3 * H  # the kernel is evaluated in float32
+    w_hi, _ = kernel(r + eps, H)
+    w_lo, _ = kernel(r - eps, H)
+    _, dw = kernel(r, H)
+    scale = np.abs(dw).max()
+    assert np.allclose(dw, (w_hi - w_lo) / (2 * eps), atol=2e-3 * scale)
+
+
+def test_kernel_gradient_sums_to_zero_on_symmetric_lattice():
+    d = H / 2
+    g = np.arange(-3, 4) * d
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    r = np.linalg.norm(x, axis=1)
+    _, dw = kernel(r, H)
+    inside = r > 0
+    grad = dw[inside, None] * x[inside] / r[inside, None]
+    total = grad.sum(axis=0)
+    assert np.abs(total).max() < 1e-6 * np.abs(grad).sum()
+    assert np.abs(grad).sum() > 0
+
+
+def _params(**kw):
+    base = dict(particle_radius=H / 4, time_step=0.001, box_min=(0, 0, 0), box_max=(0.6, 0.4, 0.3))
+    base.update(kw)
+    return SolverParams(**base)
+
+
+def _brute_force(pos):
+    """Neighbour sets by the C side's float32 test (h^2 rounded from double), O(n^2)."""
+    x = pos.astype(np.float32)
+    d = x[:, :, None] - x[:, None, :]
+    r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    nb = r2 < np.float32(H * H)
+    np.fill_diagonal(nb, False)
+    return nb
+
+
+def test_neighbour_search_equals_brute_force():
+    rng = np.random.default_rng(7)
+    pts = rng.uniform((0, 0, 0), (0.6, 0.4, 0.3), (1500, 3))
+    # Pairs at the edge of the support, along an axis and along a diagonal.
+    base = rng.uniform((0.1, 0.1, 0.1), (0.5, 0.3, 0.2), (6, 3))
+    edge = []
+    for k, s in enumerate((0.9999, 1.0, 1.0001)):
+        edge.append(base[k] + (s * H, 0, 0))
+        edge.append(base[k + 3] + s * H * np.array([1, 1, 1]) / np.sqrt(3))
+    pts = np.vstack([pts, base, np.array(edge)])
+    sim = Solver(_params(), pts)
+    offsets, indices = sim.neighbors()
+    n = len(pts)
+    found = np.zeros((n, n), bool)
+    rows = np.repeat(np.arange(n), np.diff(offsets))
+    found[rows, indices] = True
+    expected = _brute_force(sim.pos)
+    assert np.array_equal(found, expected)
+    assert found.sum() > 0
+    # The planted pairs: 0.9999 h is a neighbour, h and 1.0001 h are not.
+    order = np.argsort(sim.ids)
+    for k, s in enumerate((0.9999, 1.0, 1.0001)):
+        for a, b in ((1500 + k, 1506 + 2 * k), (1503 + k, 1507 + 2 * k)):
+            i, j = order[a], order[b]
+            assert found[i, j] == (s < 1.0), (s, a, b)
+
+
+def test_sort_permutes_every_array_consistently():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform((0, 0, 0), (0.6, 0.4, 0.3), (800, 3))
+    vel = rng.normal(size=(800, 3))
+    sim = Solver(_params(), pts, vel)
+    sim.neighbors()
+    order = np.argsort(sim.ids)
+    assert np.array_equal(sim.ids[order], np.arange(800))
+    assert np.allclose(sim.positions()[order], pts.astype(np.float32))
+    assert np.allclose(sim.velocities()[order], vel.astype(np.float32))
+    # z-order: cell codes along the sorted arrays never decrease
+    cells = np.floor(sim.pos * np.float32(1.0 / H)).astype(np.int64)  # as the C side
+
+    def spread(v):
+        out = np.zeros_like(v)
+        for bit in range(10):
+            out |= ((v >> bit) & 1) << (3 * bit)
+        return out
+
+    code = spread(cells[0]) | spread(cells[1]) << 1 | spread(cells[2]) << 2
+    assert np.all(np.diff(code) >= 0)
+
+
+def test_check_array_refuses_wrong_dtype_shape_and_layout():
+    good = np.zeros((3, 10), np.float32)
+    check_array("pos", good, np.float32, (3, 10))
+    with pytest.raises(WeirError, match="dtype float32"):
+        check_array("pos", good.astype(np.float64), np.float32, (3, 10))
+    with pytest.raises(WeirError, match=r"shape \(3, 10\)"):
+        check_array("pos", np.zeros((10, 3), np.float32), np.float32, (3, 10))
+    with pytest.raises(WeirError, match="C-contiguous"):
+        check_array("pos", np.zeros((3, 20), np.float32)[:, ::2], np.float32, (3, 10))
+    with pytest.raises(WeirError, match="numpy array"):
+        check_array("pos", [[0.0] * 10] * 3, np.float32, (3, 10))
+
+
+@pytest.mark.parametrize("attr, bad, message", [
+    ("pos", lambda a: a.astype(np.float64), "pos: expected dtype float32"),
+    ("vel", lambda a: np.asfortranarray(a), "vel: array must be C-contiguous"),
+    ("density", lambda a: a[:-1].copy(), r"density: expected shape \(50,\)"),
+    ("ids", lambda a: a.astype(np.int64), "ids: expected dtype int32"),
+])
+def test_solver_refuses_bad_arrays_before_calling_c(attr, bad, message):
+    sim = Solver(_params(), np.random.default_rng(0).uniform(0.1, 0.2, (50, 3)))
+    setattr(sim, attr, bad(getattr(sim, attr)))
+    with pytest.raises(WeirError, match=message):
+        sim.step()
+
+
+def test_c_errors_become_exceptions_with_the_c_message():
+    with pytest.raises(WeirError, match="particle_radius must be > 0"):
+        Solver(_params(particle_radius=-0.01), np.zeros((1, 3)))
+    with pytest.raises(WeirError, match="container max must exceed min on axis y"):
+        Solver(_params(box_max=(1.0, 0.0, 1.0)), np.zeros((1, 3)))

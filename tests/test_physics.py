@@ -1,0 +1,107 @@
+"""Physics of the PCISPH core with numbers: hydrostatics and a dam break."""
+import numpy as np
+import pytest
+
+from weir.core import Solver, SolverParams
+
+R = 0.0125
+D = 2 * R
+G = 9.81
+
+
+def lattice(nx, ny, nz, origin=(0.0, 0.0, 0.0)):
+    """(n, 3) particle centres of a block at rest spacing starting at origin."""
+    axes = [origin[k] + R + D * np.arange(m) for k, m in enumerate((nx, ny, nz))]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def settle(nx, nz, steps, **kw):
+    params = SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
+                          box_max=(nx * D, nx * D, nz * D + 0.2), viscosity=0.05, **kw)
+    sim = Solver(params, lattice(nx, nx, nz))
+    stats = [sim.step() for _ in range(steps)]
+    return sim, stats
+
+
+@pytest.fixture(scope="module")
+def column():
+    return settle(8, 16, 1500)
+
+
+def test_column_at_rest_is_incompressible(column):
+    sim, stats = column
+    last = stats[-100:]
+    assert max(s.avg_density_error for s in last) < 0.01
+    assert max(s.max_density_error for s in last) < 0.05
+
+
+def test_column_pressure_is_hydrostatic(column):
+    sim, _ = column
+    height = 16 * D
+    depth = height - sim.pos[2]
+    expected = 1000.0 * G * depth
+    deep = depth > 2 * D  # below the top layers
+    ratio = sim.pressure[deep].mean() / expected[deep].mean()
+    assert abs(ratio - 1.0) < 0.10
+    # and layer by layer
+    for lo in np.arange(2 * D, height - D, 2 * D):
+        layer = (depth >= lo) & (depth < lo + 2 * D)
+        assert abs(sim.pressure[layer].mean() / expected[layer].mean() - 1.0) < 0.10, lo
+
+
+def test_column_comes_to_rest(column):
+    sim, stats = column
+    speed = np.linalg.norm(sim.vel, axis=0)
+    assert stats[-1].max_speed < 0.1          # m/s; free fall over one spacing: 0.7
+    assert np.median(speed) < 0.02
+    # No convection roll: a roll rises in the middle and sinks at the walls
+    # (0.07-0.15 m/s before the walls' hydrostatic support, walls.c).
+    x, y = sim.pos[0], sim.pos[1]
+    middle = (x > 2 * D) & (x < 6 * D) & (y > 2 * D) & (y < 6 * D)
+    assert abs(sim.vel[2][middle].mean()) < 0.01
+
+
+def dam_break(threads, steps=300, min_iterations=3):
+    params = SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
+                          box_max=(0.8, 0.3, 0.5), threads=threads,
+                          min_iterations=min_iterations)
+    sim = Solver(params, lattice(10, 12, 16))
+    stats = []
+    for _ in range(steps):
+        stats.append(sim.step())
+        assert np.all(sim.pos >= np.array(params.box_min, np.float32)[:, None])
+        assert np.all(sim.pos <= np.array(params.box_max, np.float32)[:, None])
+    order = np.argsort(sim.ids)
+    return sim, stats, sim.pos[:, order], sim.vel[:, order]
+
+
+@pytest.fixture(scope="module")
+def dam_runs():
+    return dam_break(1), dam_break(1), dam_break(2)
+
+
+def test_dam_break_stays_in_container_and_conserves_particles(dam_runs):
+    sim, stats, pos, _ = dam_runs[0]
+    assert sim.n == 10 * 12 * 16
+    assert np.array_equal(np.sort(sim.ids), np.arange(sim.n))
+    assert sim.n * sim.params.particle_mass == pytest.approx(1000.0 * 10 * 12 * 16 * D**3)
+    assert np.isfinite(pos).all()
+    # the dam did break: the front moved well beyond the initial 0.25 m
+    assert pos[0].max() > 0.5
+    assert max(s.max_speed for s in stats) < 5.0
+    assert np.mean([s.avg_density_error for s in stats]) < 0.01
+
+
+def test_dam_break_is_bit_identical_when_repeated(dam_runs):
+    (_, s1, p1, v1), (_, s2, p2, v2), _ = dam_runs
+    assert np.array_equal(p1, p2) and np.array_equal(v1, v2)
+    assert [s.iterations for s in s1] == [s.iterations for s in s2]
+
+
+def test_dam_break_one_and_two_threads_agree(dam_runs):
+    (_, s1, p1, _), _, (_, s2, p2, _) = dam_runs
+    assert s2[0].threads == 2
+    # Per-particle work does not depend on the thread count; only the order
+    # of the density-error sum does, which can change an iteration count.
+    # Tolerance: 1 mm (4 % of the spacing) after 0.3 s.
+    assert np.abs(p1 - p2).max() < 1e-3
