@@ -5,7 +5,9 @@
  * every per-particle array, so neighbours sit close in memory. The cells are
  * ranked by their Morton code once; each step is then a stable counting sort
  * over the ranks (count, prefix sum, fill), which also yields each cell's
- * range of particles. The neighbour list (CSR, self excluded) is built from
+ * range of particles. Each thread counts and fills its own contiguous chunk
+ * of particles with its own cursors, so the sort is parallel, stable and the
+ * same for every thread count. The neighbour list (CSR, self excluded) is built from
  * the positions at the start of the step and reused by all PCISPH iterations,
  * as the paper does (section 4.1).
  */
@@ -58,12 +60,13 @@ int grid_init(weir_sim *s)
     }
     int64_t n = s->capacity > 0 ? s->capacity : 1;
     g->rank = malloc(sizeof(int32_t) * g->ncells);
+    g->count = malloc(sizeof(int32_t) * g->ncells * s->threads);
     g->start = malloc(sizeof(int32_t) * (g->ncells + 1));
     g->key = malloc(sizeof(int32_t) * n);
     g->perm = malloc(sizeof(int32_t) * n);
     g->itmp = malloc(sizeof(int32_t) * n);
     cell_code *cc = malloc(sizeof(cell_code) * g->ncells);
-    if (!g->rank || !g->start || !g->key || !g->perm || !g->itmp || !cc) {
+    if (!g->rank || !g->count || !g->start || !g->key || !g->perm || !g->itmp || !cc) {
         free(cc);
         weir_set_error("out of memory for a grid of %lld cells and %lld particles",
                        (long long)g->ncells, (long long)n);
@@ -85,6 +88,7 @@ int grid_init(weir_sim *s)
 void grid_free(grid_t *g)
 {
     free(g->rank);
+    free(g->count);
     free(g->start);
     free(g->key);
     free(g->perm);
@@ -112,6 +116,39 @@ static void permute_f(const grid_t *g, float *a, float *tmp, int64_t n, int thre
     memcpy(a, tmp, sizeof(float) * n);
 }
 
+/* Stable counting sort of key[0..n) into perm; start[c] = first slot of
+ * rank c. Thread t owns particles [n t / T, n (t + 1) / T) and the cursor
+ * row count[t]: rank c's slots go to thread 0's particles first, then 1's. */
+static void counting_sort(grid_t *g, int64_t n, int threads)
+{
+    const int64_t nc = g->ncells;
+#pragma omp parallel num_threads(threads)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        int32_t *cnt = g->count + t * nc;
+        int64_t lo = n * t / T, hi = n * (t + 1) / T;
+        memset(cnt, 0, sizeof(int32_t) * nc);
+        for (int64_t i = lo; i < hi; i++)
+            cnt[g->key[i]]++;
+#pragma omp barrier
+#pragma omp single
+        {
+            int32_t run = 0;
+            for (int64_t c = 0; c < nc; c++) {
+                g->start[c] = run;
+                for (int u = 0; u < T; u++) {
+                    int32_t k = g->count[u * nc + c];
+                    g->count[u * nc + c] = run;
+                    run += k;
+                }
+            }
+            g->start[nc] = run;
+        }
+        for (int64_t i = lo; i < hi; i++)
+            g->perm[cnt[g->key[i]]++] = (int32_t)i;
+    }
+}
+
 void grid_sort(weir_sim *s, weir_particles *p)
 {
     grid_t *g = &s->grid;
@@ -121,17 +158,7 @@ void grid_sort(weir_sim *s, weir_particles *p)
     for (int64_t i = 0; i < n; i++)
         g->key[i] = g->rank[cell_linear(g, cell_coord(g, x[i], 0), cell_coord(g, y[i], 1),
                                         cell_coord(g, z[i], 2))];
-    /* Stable counting sort over the ranks; start[] ends as each cell's first slot. */
-    memset(g->start, 0, sizeof(int32_t) * (g->ncells + 1));
-    for (int64_t i = 0; i < n; i++)
-        g->start[g->key[i] + 1]++;
-    for (int64_t c = 0; c < g->ncells; c++)
-        g->start[c + 1] += g->start[c];
-    for (int64_t i = 0; i < n; i++)
-        g->perm[g->start[g->key[i]]++] = (int32_t)i;
-    for (int64_t c = g->ncells; c > 0; c--)
-        g->start[c] = g->start[c - 1];
-    g->start[0] = 0;
+    counting_sort(g, n, s->threads);
 
     float *ftmp = p->pred;  /* scratch row, overwritten by the predictor later */
     for (int k = 0; k < 3; k++) {

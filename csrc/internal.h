@@ -16,6 +16,7 @@ typedef struct {
     float inv_cell;
     int32_t *rank;              /* linear cell index -> z-order rank */
     int32_t *start;             /* (ncells + 1) first particle of each rank */
+    int32_t *count;             /* (threads, ncells) per-thread cursors of the sort */
     int32_t *key;               /* (capacity) rank of each particle's cell */
     int32_t *perm;              /* (capacity) sorted slot -> old index */
     int32_t *itmp;              /* (capacity) scratch for int arrays */

@@ -129,7 +129,7 @@ class StepStats:
 # (sort key, permutation, temp: 12; neighbour offsets 4, about 40 neighbours
 # of 4 bytes with head room).
 BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 12 + 4 + 48 * 4
-BYTES_PER_CELL = 12
+BYTES_PER_CELL = 8    # z-order rank and start of each cell, plus 4 per thread
 
 
 def estimate_bytes(n: int, params: SolverParams) -> int:
@@ -138,7 +138,8 @@ def estimate_bytes(n: int, params: SolverParams) -> int:
     cells = 1
     for lo, hi in zip(params.box_min, params.box_max):
         cells *= int(np.ceil((hi - lo) / h)) + 1
-    return n * BYTES_PER_PARTICLE + cells * BYTES_PER_CELL
+    threads = params.threads or os.cpu_count() or 1
+    return n * BYTES_PER_PARTICLE + cells * (BYTES_PER_CELL + 4 * threads)
 
 
 def available_bytes() -> int:
