@@ -13,11 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._weir_core import ffi, lib
-from .errors import WeirError
-
-
-class SimulationError(WeirError):
-    """The simulation cannot go on (for example it blew up)."""
+from .errors import SimulationError, WeirError
 
 
 def check_array(name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True) -> None:

@@ -1,0 +1,93 @@
+"""The ``weir`` command line; thin: parsing, then ``weir.bake.bake``.
+
+Exit status: 0 done, 1 the simulation failed, 2 bad input (scene, options,
+output folder), 130 interrupted by Ctrl-C. Errors are one line on stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __version__
+from .errors import SimulationError, WeirError
+
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class _UsageError(Exception):
+    """argparse's complaint, turned into one line instead of usage + exit."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _count(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+    return parse
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="weir", description="Weir: a PCISPH particle liquid simulator.")
+    parser.add_argument("--version", action="version", version=f"weir {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    bake = commands.add_parser("bake", help="simulate a scene into PLY frames",
+                               description="Bake SCENE into DIR/frame_0001.ply ... and "
+                               "DIR/manifest.json.")
+    bake.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    bake.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    bake.add_argument("--frames", type=_count(1), metavar="N",
+                      help="frames to bake (overrides [simulation] frames)")
+    bake.add_argument("--threads", type=_count(0), metavar="T",
+                      help="threads, 0 = all cores (overrides [simulation] threads)")
+    bake.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    bake.set_defaults(run=_bake)
+    return parser
+
+
+def _bake(args: argparse.Namespace) -> int:
+    from .bake import bake
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    result = bake(scene, args.out, frames=args.frames, threads=args.threads,
+                  progress=not args.quiet)
+    if result.status == "interrupted":
+        print(f"weir: {result.message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"weir: {result.message}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        return args.run(args)
+    except SystemExit as e:  # --help and --version
+        return e.code if isinstance(e.code, int) else 0
+    except _UsageError as e:
+        return _error(e, EXIT_USAGE)
+    except SimulationError as e:
+        return _error(e, EXIT_FAILED)
+    except WeirError as e:
+        return _error(e, EXIT_USAGE)
+    except KeyboardInterrupt:
+        print("weir: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _error(error: Exception, status: int) -> int:
+    print(f"weir: error: {error}", file=sys.stderr)
+    return status

@@ -1,0 +1,666 @@
+"""Scene files: TOML in SI units, Z up; loading and validation.
+
+The loader is table-driven: every scene table is a frozen dataclass whose
+fields are the rows of the schema (``_key(kind, default, check)``), and
+``TABLES`` lists the tables. A later feature adds a key by adding one field
+and a table by adding one dataclass and one ``TABLES`` entry.
+
+Importing this module does not load the compiled core; only
+``Scene.solver_params`` and ``Scene.check_memory`` import ``weir.core``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, NoReturn
+
+import numpy as np
+
+from .errors import WeirError
+
+#: Lattice counts are floor(extent / spacing + LATTICE_EPS), so that an extent
+#: that is a whole number of spacings up to rounding gets all its layers.
+LATTICE_EPS = 1e-6
+#: Particle ids are int32.
+MAX_PARTICLES = 2**31 - 1
+#: Bytes per particle of the float64 (n, 3) positions and velocities that
+#: ``fluid_particles`` builds before the solver copies them.
+SEED_BYTES_PER_PARTICLE = 48
+
+
+class SceneError(WeirError):
+    """A scene that cannot be simulated; the message names the file and key."""
+
+
+class _BadType(Exception):
+    """Raised by a kind converter; the text says what was expected."""
+
+
+# Kinds: convert a TOML value to its Python form or raise _BadType.
+
+def _number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _BadType("a number")
+    if not math.isfinite(value):
+        raise _BadType("a finite number")
+    return float(value)
+
+
+def _integer(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _BadType("an integer")
+    return value
+
+
+def _boolean(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _BadType("true or false")
+    return value
+
+
+def _string(value: Any) -> str:
+    if not isinstance(value, str):
+        raise _BadType("a string")
+    return value
+
+
+def _vec3(value: Any) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise _BadType("a list of 3 numbers")
+    try:
+        return tuple(_number(v) for v in value)
+    except _BadType:
+        raise _BadType("a list of 3 numbers") from None
+
+
+def _scale(value: Any) -> tuple[float, float, float]:
+    try:
+        return _vec3(value) if isinstance(value, (list, tuple)) else (_number(value),) * 3
+    except _BadType:
+        raise _BadType("a number or a list of 3 numbers") from None
+
+
+# Checks: return what is wrong with a converted value, or None.
+
+Check = Callable[[Any], "str | None"]
+
+
+def _positive(value: float) -> str | None:
+    return None if value > 0 else "must be > 0"
+
+
+def _at_least(low: float) -> Check:
+    return lambda value: None if value >= low else f"must be >= {low}"
+
+
+def _open_interval(low: float, high: float) -> Check:
+    return lambda value: None if low < value < high else f"must be > {low} and < {high}"
+
+
+def _closed_interval(low: float, high: float) -> Check:
+    return lambda value: None if low <= value <= high else f"must be between {low} and {high}"
+
+
+def _one_of(*choices: str) -> Check:
+    listed = ", ".join(json.dumps(c) for c in choices)
+    return lambda value: None if value in choices else f"must be one of {listed}"
+
+
+def _all_positive(value: tuple[float, ...]) -> str | None:
+    return None if all(v > 0 for v in value) else "must be > 0 on every axis"
+
+
+_REQUIRED = dataclasses.MISSING
+
+
+def _key(kind: Callable[[Any], Any], default: Any = _REQUIRED, check: Check | None = None):
+    """A schema row: a dataclass field with its TOML kind, default and check."""
+    meta = {"kind": kind, "check": check}
+    if default is _REQUIRED:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """``[simulation]``: time stepping and the PCISPH solver.
+
+    Attributes
+    ----------
+    particle_radius : float
+        r in m; rest spacing d = 2r, kernel support radius h = 4r.
+    time_step : float
+        Constant time step dt in s.
+    fps : float
+        Frames per second of the baked animation (1/s).
+    frames : int
+        Number of frames to bake.
+    density_error : float
+        PCISPH threshold on the density error, a fraction of rho0.
+    min_iterations, max_iterations : int
+        Bounds on the PCISPH corrections per step.
+    threads : int
+        OpenMP threads, 0 = all cores.
+    gravity : tuple of 3 float
+        Acceleration in m/s^2 (Z up).
+    clamp_pressure : bool
+        Keep pressures >= 0 (prevents clumping at the free surface).
+    method : str
+        Boundary method for solids, "nie" or "ihmsen" (not used yet).
+    """
+
+    particle_radius: float = _key(_number, 0.0125, _positive)
+    time_step: float = _key(_number, 0.001, _positive)
+    fps: float = _key(_number, 25.0, _positive)
+    frames: int = _key(_integer, 50, _at_least(1))
+    density_error: float = _key(_number, 0.01, _open_interval(0, 1))
+    min_iterations: int = _key(_integer, 3, _at_least(1))
+    max_iterations: int = _key(_integer, 50, _at_least(1))
+    threads: int = _key(_integer, 0, _at_least(0))
+    gravity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, -9.81))
+    clamp_pressure: bool = _key(_boolean, True)
+    method: str = _key(_string, "nie", _one_of("nie", "ihmsen"))
+
+
+@dataclass(frozen=True)
+class Fluid:
+    """``[fluid]``: material of the liquid.
+
+    Attributes
+    ----------
+    rest_density : float
+        rho0 in kg/m^3.
+    viscosity : float
+        XSPH coefficient, dimensionless, 0 (inviscid) to 1.
+    mass : float
+        Particle mass in kg; 0 derives rho0 * (2r)^3.
+    """
+
+    rest_density: float = _key(_number, 1000.0, _positive)
+    viscosity: float = _key(_number, 0.01, _closed_interval(0, 1))
+    mass: float = _key(_number, 0.0, _at_least(0))
+
+
+@dataclass(frozen=True)
+class Container:
+    """``[container]``: the axis-aligned box holding the fluid.
+
+    Attributes
+    ----------
+    min, max : tuple of 3 float
+        Opposite corners of the interior in m.
+    """
+
+    min: tuple[float, float, float] = _key(_vec3)
+    max: tuple[float, float, float] = _key(_vec3)
+
+
+@dataclass(frozen=True)
+class FluidBox:
+    """``[[fluid_box]]``: a block filled with fluid at rest spacing.
+
+    Attributes
+    ----------
+    min, max : tuple of 3 float
+        Opposite corners in m.
+    velocity : tuple of 3 float
+        Initial velocity in m/s.
+    """
+
+    min: tuple[float, float, float] = _key(_vec3)
+    max: tuple[float, float, float] = _key(_vec3)
+    velocity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """``[[obstacle]]``: a solid given by a mesh (stored, not simulated yet).
+
+    Attributes
+    ----------
+    mesh : str
+        Mesh file; a relative path is relative to the scene file.
+    scale : tuple of 3 float
+        Scale factors per axis (a single number scales uniformly).
+    rotation : tuple of 3 float
+        Euler angles in degrees.
+    translation : tuple of 3 float
+        Offset in m.
+    sampling : str
+        Boundary particle sampling: "even", "vertices" or "random".
+    """
+
+    mesh: str = _key(_string)
+    scale: tuple[float, float, float] = _key(_scale, (1.0, 1.0, 1.0), _all_positive)
+    rotation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+    translation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+    sampling: str = _key(_string, "even", _one_of("even", "vertices", "random"))
+
+
+@dataclass(frozen=True)
+class Output:
+    """``[output]``: what a bake writes.
+
+    Attributes
+    ----------
+    particles : bool
+        Write a PLY file of the particles per frame.
+    """
+
+    particles: bool = _key(_boolean, True)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """How a TOML table maps onto a ``Scene`` attribute."""
+
+    cls: type
+    attr: str
+    array: bool = False
+    missing: str | None = None  # message when absent; None: optional
+
+
+TABLES: dict[str, _Table] = {
+    "simulation": _Table(Simulation, "simulation"),
+    "fluid": _Table(Fluid, "fluid"),
+    "container": _Table(Container, "container", missing="missing table [container]"),
+    "fluid_box": _Table(FluidBox, "fluid_boxes", array=True,
+                        missing="the scene has no fluid: add at least one [[fluid_box]]"),
+    "obstacle": _Table(Obstacle, "obstacles", array=True),
+    "output": _Table(Output, "output"),
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene, SI units, Z up.
+
+    Attributes
+    ----------
+    simulation, fluid, container, output
+        The single tables.
+    fluid_boxes : tuple of FluidBox
+        At least one; they do not overlap and lie inside the container.
+    obstacles : tuple of Obstacle
+    path : Path or None
+        The scene file as given (None for a scene built from a dict).
+    source : str
+        The scene file's text.
+    """
+
+    simulation: Simulation
+    fluid: Fluid
+    container: Container
+    fluid_boxes: tuple[FluidBox, ...]
+    obstacles: tuple[Obstacle, ...]
+    output: Output
+    path: Path | None = None
+    source: str = ""
+
+    @property
+    def spacing(self) -> float:
+        """Rest spacing d = 2r in m."""
+        return 2.0 * self.simulation.particle_radius
+
+    @property
+    def steps_per_frame(self) -> int:
+        """round(1 / (fps * time_step)), at least 1 in a validated scene."""
+        return round(1.0 / (self.simulation.fps * self.simulation.time_step))
+
+    @property
+    def frame_time(self) -> float:
+        """Simulated seconds per frame: steps_per_frame * time_step."""
+        return self.steps_per_frame * self.simulation.time_step
+
+    def box_counts(self) -> list[tuple[int, int, int]]:
+        """Lattice size (nx, ny, nz) of each fluid box."""
+        return [_lattice_shape(b, self.spacing) for b in self.fluid_boxes]
+
+    @property
+    def particle_count(self) -> int:
+        """Number of fluid particles, computed without creating them."""
+        return sum(math.prod(s) for s in self.box_counts())
+
+    def fluid_particles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fill every fluid box on a lattice of spacing d = 2r.
+
+        Particle centres are at ``min + r + i * d``, i = 0 .. count - 1 per axis.
+
+        Returns
+        -------
+        positions : (n, 3) float64 array, m
+        velocities : (n, 3) float64 array, m/s
+        """
+        r, d = self.simulation.particle_radius, self.spacing
+        positions, velocities = [], []
+        for box, shape in zip(self.fluid_boxes, self.box_counts()):
+            index = np.indices(shape, dtype=np.float64).reshape(3, -1).T
+            positions.append(np.asarray(box.min) + r + index * d)
+            velocities.append(np.broadcast_to(np.asarray(box.velocity), index.shape))
+        return np.concatenate(positions), np.concatenate(velocities)
+
+    def solver_params(self, threads: int | None = None):
+        """The ``weir.core.SolverParams`` of this scene.
+
+        Parameters
+        ----------
+        threads : int, optional
+            Overrides ``[simulation] threads`` (0 = all cores).
+        """
+        from .core import SolverParams
+
+        if threads is not None:
+            return self.with_overrides({"simulation": {"threads": threads}}).solver_params()
+        sim, fluid = self.simulation, self.fluid
+        return SolverParams(
+            particle_radius=sim.particle_radius, time_step=sim.time_step,
+            box_min=self.container.min, box_max=self.container.max,
+            rest_density=fluid.rest_density, viscosity=fluid.viscosity,
+            density_error=sim.density_error, min_iterations=sim.min_iterations,
+            max_iterations=sim.max_iterations, gravity=sim.gravity,
+            threads=sim.threads, clamp_pressure=sim.clamp_pressure, mass=fluid.mass or None)
+
+    def check_memory(self, threads: int | None = None) -> None:
+        """Refuse, before anything is allocated, a scene larger than free memory.
+
+        Raises
+        ------
+        SceneError
+            With the estimate and the available memory in GB.
+        """
+        from .core import available_bytes, estimate_bytes
+
+        n = self.particle_count
+        need = estimate_bytes(n, self.solver_params(threads)) + n * SEED_BYTES_PER_PARTICLE
+        have = available_bytes()
+        if need > have:
+            _fail(self.path, f"{n:,} particles need about {need / 1e9:.1f} GB of memory but "
+                  f"only {have / 1e9:.1f} GB is available; increase [simulation] "
+                  "particle_radius (memory grows as 1/r^3) or shrink the fluid boxes")
+
+    def to_dict(self) -> dict[str, Any]:
+        """All values after defaults, keyed like the TOML file."""
+        out: dict[str, Any] = {}
+        for name, table in TABLES.items():
+            value = getattr(self, table.attr)
+            if table.array:
+                out[name] = [dataclasses.asdict(v) for v in value]
+            else:
+                out[name] = dataclasses.asdict(value)
+        return out
+
+    def with_overrides(self, overrides: dict[str, dict[str, Any]]) -> Scene:
+        """A copy with some keys replaced, validated like the file.
+
+        Parameters
+        ----------
+        overrides : dict
+            Table name -> {key: value}, e.g. ``{"simulation": {"frames": 10}}``.
+        """
+        return parse_scene(_merge(self.to_dict(), overrides), self.path, self.source)
+
+
+def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None) -> Scene:
+    """Read and validate a scene file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+    overrides : dict, optional
+        Table name -> {key: value} replacing values of the file (validated).
+
+    Raises
+    ------
+    SceneError
+        For a missing or unreadable file, a TOML error or an invalid scene.
+
+    Notes
+    -----
+    Whether the scene fits in memory needs the compiled core; ``bake`` checks
+    it with ``Scene.check_memory`` before allocating anything.
+    """
+    path = Path(path)
+    text = _read_text(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        _fail(path, f"not a valid TOML file: {e}")
+    return parse_scene(_merge(data, overrides or {}), path, text)
+
+
+def parse_scene(data: dict[str, Any], path: Path | None = None, source: str = "") -> Scene:
+    """Validate a scene given as a dict of tables (as ``tomllib`` returns it).
+
+    ``path`` names the file in messages; relative mesh paths are relative to it.
+    """
+    _check_top_level(data, path)
+    sections = {t.attr: _parse_section(name, t, data.get(name), path)
+                for name, t in TABLES.items()}
+    scene = Scene(**sections, path=path, source=source)
+    scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path))
+    for check in _SCENE_CHECKS:
+        check(scene)
+    return scene
+
+
+def _fail(path: Path | None, message: str) -> NoReturn:
+    raise SceneError(f"{path}: {message}" if path is not None else message)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        _fail(path, "scene file not found")
+    except IsADirectoryError:
+        _fail(path, "is a folder, not a scene file")
+    except OSError as e:
+        _fail(path, f"cannot read the scene file: {e.strerror}")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        _fail(path, "not a TOML file (it is not UTF-8 text)")
+
+
+def _merge(data: dict[str, Any], overrides: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    merged = dict(data)
+    for name, values in overrides.items():
+        if name not in TABLES or TABLES[name].array:
+            raise SceneError(f"cannot override [{name}]: only single tables can be overridden")
+        base = merged.get(name, {})
+        merged[name] = {**base, **values} if isinstance(base, dict) else base
+    return merged
+
+
+def _label(name: str, index: int | None = None) -> str:
+    return f"[{name}]" if index is None else f"[[{name}]] #{index}"
+
+
+def _suggest(word: str, choices: list[str], show: Callable[[str], str] = repr) -> str:
+    close = difflib.get_close_matches(word, choices, n=1)
+    if close:
+        return f" (did you mean {show(close[0])}?)"
+    return " (valid: " + ", ".join(show(c) for c in choices) + ")"
+
+
+def _check_top_level(data: dict[str, Any], path: Path | None) -> None:
+    for name, value in data.items():
+        if name in TABLES:
+            continue
+        if not isinstance(value, (dict, list)):
+            homes = [t for t, spec in TABLES.items() if name in _fields(spec.cls)]
+            hint = f" (did you mean [{homes[0]}] {name}?)" if homes else ""
+            _fail(path, f"unknown top-level key '{name}': keys belong in a table{hint}")
+        _fail(path, f"unknown table [{name}]" + _suggest(name, list(TABLES), _spell_table))
+
+
+def _spell_table(name: str) -> str:
+    return f"[[{name}]]" if TABLES[name].array else f"[{name}]"
+
+
+def _fields(cls: type) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def _parse_section(name: str, table: _Table, value: Any, path: Path | None):
+    if value is None or value == []:
+        if table.missing:
+            _fail(path, table.missing)
+        return () if table.array else table.cls()
+    if table.array:
+        if not isinstance(value, list):
+            _fail(path, f"[{name}] must be an array of tables: write [[{name}]] "
+                  "(double brackets), once per entry")
+        return tuple(_parse_table(v, table.cls, _label(name, i + 1), path)
+                     for i, v in enumerate(value))
+    if not isinstance(value, dict):
+        _fail(path, f"[{name}] is a single table: write [{name}], not [[{name}]]")
+    return _parse_table(value, table.cls, _label(name), path)
+
+
+def _parse_table(data: Any, cls: type, label: str, path: Path | None):
+    if not isinstance(data, dict):
+        _fail(path, f"{label} must be a table")
+    fields = _fields(cls)
+    for key in data:
+        if key not in fields:
+            _fail(path, f"{label} unknown key '{key}'" + _suggest(key, list(fields)))
+    values = {}
+    for key, f in fields.items():
+        if key in data:
+            values[key] = _parse_value(data[key], f, f"{label} {key}", path)
+        elif f.default is _REQUIRED:
+            _fail(path, f"{label} is missing the key '{key}'")
+    return cls(**values)
+
+
+def _parse_value(raw: Any, f: dataclasses.Field, where: str, path: Path | None) -> Any:
+    try:
+        value = f.metadata["kind"](raw)
+    except _BadType as e:
+        _fail(path, f"{where}: expected {e}, got {_describe(raw)}")
+    check = f.metadata["check"]
+    problem = check(value) if check else None
+    if problem:
+        _fail(path, f"{where} = {_show(raw)}: {problem}")
+    return value
+
+
+def _show(value: Any) -> str:
+    """A value as TOML would spell it."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "a table"
+    return repr(value)
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"the boolean {_show(value)}"
+    if isinstance(value, str):
+        return f"the string {_show(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, (list, tuple)):
+        return f"the list {_show(value)}"
+    return _show(value)
+
+
+def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple[Obstacle, ...]:
+    base = path.parent if path is not None else Path.cwd()
+    resolved = []
+    for i, obstacle in enumerate(obstacles, 1):
+        mesh = (base / obstacle.mesh).resolve()
+        if not mesh.is_file():
+            _fail(path, f"{_label('obstacle', i)} mesh {_show(obstacle.mesh)}: file not found "
+                  f"(looked for {mesh})")
+        resolved.append(dataclasses.replace(obstacle, mesh=str(mesh)))
+    return tuple(resolved)
+
+
+def _lattice_shape(box: FluidBox, spacing: float) -> tuple[int, int, int]:
+    return tuple(max(int(math.floor((hi - lo) / spacing + LATTICE_EPS)), 0)
+                 for lo, hi in zip(box.min, box.max))
+
+
+# Checks across keys, run in order on a parsed scene.
+
+def _check_iterations(scene: Scene) -> None:
+    sim = scene.simulation
+    if sim.max_iterations < sim.min_iterations:
+        _fail(scene.path, f"[simulation] max_iterations = {sim.max_iterations} is less than "
+              f"min_iterations = {sim.min_iterations}")
+
+
+def _check_steps_per_frame(scene: Scene) -> None:
+    sim = scene.simulation
+    if scene.steps_per_frame < 1:
+        _fail(scene.path, f"[simulation] time_step = {sim.time_step!r} s is longer than a frame "
+              f"(1/fps = {1 / sim.fps:.4g} s at fps = {sim.fps:g}): "
+              "round(1 / (fps * time_step)) gives 0 steps per frame; lower time_step or fps")
+
+
+def _bad_axes(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:
+    return ", ".join("xyz"[k] for k in range(3) if not lo[k] < hi[k])
+
+
+def _check_container(scene: Scene) -> None:
+    c = scene.container
+    if _bad_axes(c.min, c.max):
+        _fail(scene.path, f"[container] min = {_show(c.min)} must be below max = {_show(c.max)} "
+              f"on every axis (not on {_bad_axes(c.min, c.max)})")
+
+
+def _check_boxes(scene: Scene) -> None:
+    c, d = scene.container, scene.spacing
+    for i, (box, shape) in enumerate(zip(scene.fluid_boxes, scene.box_counts()), 1):
+        label = _label("fluid_box", i)
+        if _bad_axes(box.min, box.max):
+            _fail(scene.path, f"{label} min = {_show(box.min)} must be below max = "
+                  f"{_show(box.max)} on every axis (not on {_bad_axes(box.min, box.max)})")
+        outside = [k for k in range(3) if box.min[k] < c.min[k] or box.max[k] > c.max[k]]
+        if outside:
+            _fail(scene.path, f"{label} (min {_show(box.min)}, max {_show(box.max)}) is not "
+                  f"inside the container (min {_show(c.min)}, max {_show(c.max)}) along "
+                  + ", ".join("xyz"[k] for k in outside))
+        for k in range(3):
+            if shape[k] == 0:
+                _fail(scene.path, f"{label} is {box.max[k] - box.min[k]:.4g} m thick along "
+                      f"{'xyz'[k]}, less than one particle spacing (2 * particle_radius = "
+                      f"{d:.4g} m): it holds no particles")
+
+
+def _overlap(a: FluidBox, b: FluidBox) -> bool:
+    return all(a.min[k] < b.max[k] and b.min[k] < a.max[k] for k in range(3))
+
+
+def _check_overlaps(scene: Scene) -> None:
+    boxes = scene.fluid_boxes
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            if _overlap(boxes[i], boxes[j]):
+                _fail(scene.path, f"{_label('fluid_box', i + 1)} and {_label('fluid_box', j + 1)} "
+                      "overlap: fluid boxes must not share volume")
+
+
+def _check_count(scene: Scene) -> None:
+    n = scene.particle_count
+    if n > MAX_PARTICLES:
+        _fail(scene.path, f"the fluid boxes hold {n:,} particles, more than the {MAX_PARTICLES:,} "
+              "Weir supports; increase [simulation] particle_radius")
+
+
+_SCENE_CHECKS: tuple[Callable[[Scene], None], ...] = (
+    _check_iterations, _check_steps_per_frame, _check_container, _check_boxes,
+    _check_overlaps, _check_count)

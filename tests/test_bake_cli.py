@@ -1,0 +1,377 @@
+"""``weir bake``: PLY frames, the manifest, progress, errors, Ctrl-C and blow-ups.
+
+The command line runs in subprocesses (``python -m weir`` and the ``weir``
+console script when it is installed) on small scenes of a few hundred
+particles; frames are read back with ``plyfile``.
+"""
+from __future__ import annotations
+
+import io
+import json
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import plyfile
+import pytest
+
+from conftest import ROOT, SMALL_SCENE_PARTICLES, weir_command
+from weir import __version__, cli
+from weir.bake import PHASES, Progress, bake
+from weir.ply import PARTICLE_DTYPE, particle_vertices, read_ply, write_ply
+from weir.scene import load_scene
+
+PROPERTIES = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"), ("vy", "<f4"),
+              ("vz", "<f4"), ("density", "<f4"), ("pressure", "<f4"), ("id", "<i4")]
+SCRIPT = Path(weir_command(script=True)[0])
+
+
+def frame_names(out: Path) -> list[str]:
+    return sorted(p.name for p in out.glob("frame_*.ply"))
+
+
+def manifest(out: Path) -> dict:
+    return json.loads((out / "manifest.json").read_text())
+
+
+def check_frame(path: Path, n: int, box_max=(0.6, 0.3, 0.5)) -> plyfile.PlyData:
+    """Read a frame with plyfile and check its layout, ids and positions."""
+    ply = plyfile.PlyData.read(str(path))
+    assert not ply.text and ply.byte_order == "<"
+    assert [e.name for e in ply.elements] == ["vertex"]
+    data = ply["vertex"].data
+    assert [(name, data.dtype[name].str) for name in data.dtype.names] == PROPERTIES
+    assert [p.name for p in ply["vertex"].properties] == [name for name, _ in PROPERTIES]
+    assert len(data) == n
+    np.testing.assert_array_equal(np.sort(data["id"]), np.arange(n))
+    xyz = np.stack([data["x"], data["y"], data["z"]], axis=1)
+    assert np.isfinite(xyz).all()
+    assert (xyz >= -1e-5).all() and (xyz <= np.asarray(box_max) + 1e-5).all()
+    return ply
+
+
+def assert_no_temp_files(out: Path) -> None:
+    assert sorted(p.name for p in out.glob(".*")) == []
+
+
+def one_error_line(result) -> str:
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("weir: error: ")
+    return lines[0]
+
+
+@pytest.mark.parametrize("script", [False, True], ids=["python -m weir", "weir script"])
+def test_bake_writes_ply_frames(script, scene_dict, write_scene, run_weir, tmp_path):
+    if script and not SCRIPT.exists():
+        pytest.skip(f"console script not installed at {SCRIPT}")
+    path = write_scene(scene_dict)
+    out = tmp_path / "bake"
+    result = run_weir("bake", path, "--out", out, script=script)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert frame_names(out) == ["frame_0001.ply", "frame_0002.ply", "frame_0003.ply"]
+    assert_no_temp_files(out)
+    for name in frame_names(out):
+        ply = check_frame(out / name, SMALL_SCENE_PARTICLES)
+        ours = read_ply(out / name)
+        assert list(ours) == [name for name, _ in PROPERTIES]
+        for key, values in ours.items():
+            np.testing.assert_array_equal(values, ply["vertex"].data[key])
+    first, last = read_ply(out / "frame_0001.ply"), read_ply(out / "frame_0003.ply")
+    assert np.mean(last["z"]) < np.mean(first["z"])  # the column starts to fall
+
+
+def test_manifest(scene_dict, write_scene, run_weir, tmp_path):
+    path = write_scene(scene_dict)
+    out = tmp_path / "bake"
+    assert run_weir("bake", path, "--out", out).returncode == 0
+    m = manifest(out)
+    assert m["weir_version"] == __version__
+    assert m["status"] == "complete"
+    assert m["scene"] == {"path": str(path.resolve()), "text": path.read_text()}
+    assert m["parameters"]["simulation"]["particle_radius"] == 0.025
+    assert m["parameters"]["simulation"]["density_error"] == 0.01  # a default
+    assert m["parameters"]["fluid"] == {"rest_density": 1000.0, "viscosity": 0.01, "mass": 0.0}
+    assert m["parameters"]["fluid_box"] == [{"min": [0.0, 0.0, 0.0], "max": [0.3, 0.3, 0.4],
+                                             "velocity": [0.0, 0.0, 0.0]}]
+    assert m["derived"]["particle_mass"] == pytest.approx(1000 * 0.05**3)
+    assert m["derived"]["max_speed_allowed"] == pytest.approx(0.5 * 0.1 / 0.002)
+    assert m["particles"] == SMALL_SCENE_PARTICLES
+    assert m["steps_per_frame"] == 10
+    assert m["frames"] == [1, 2, 3] and m["frames_requested"] == 3
+    assert m["files"] == frame_names(out)
+    assert [s["frame"] for s in m["frame_stats"]] == [1, 2, 3]
+    for s in m["frame_stats"]:
+        assert s["steps"] == 10
+        assert 3 <= s["iterations_mean"] <= s["iterations_max"] <= 50
+        assert 0 <= s["density_error_avg"] <= 0.05
+        assert s["density_error_max"] >= s["density_error_avg"]
+        assert 0 <= s["max_speed"] < 5 and s["wall_time"] > 0
+        assert set(s["times"]) == set(PHASES) and all(t >= 0 for t in s["times"].values())
+
+
+def test_frames_and_threads_override(scene_dict, write_scene, run_weir, tmp_path):
+    scene_dict["simulation"]["frames"] = 50
+    out = tmp_path / "bake"
+    result = run_weir("bake", write_scene(scene_dict), "--out", out, "--frames", "2",
+                      "--threads", "1")
+    assert result.returncode == 0, result.stderr
+    assert frame_names(out) == ["frame_0001.ply", "frame_0002.ply"]
+    m = manifest(out)
+    assert m["parameters"]["simulation"]["frames"] == 2
+    assert m["parameters"]["simulation"]["threads"] == 1
+    assert m["threads_used"] == 1
+
+
+def test_progress_is_one_line_per_frame_without_a_tty(scene_dict, write_scene, tmp_path, capsys):
+    assert cli.main(["bake", str(write_scene(scene_dict)), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    lines = err.splitlines()
+    assert lines[0].startswith(f"weir: baking {SMALL_SCENE_PARTICLES} particles, 3 frames")
+    assert [line.split(" |")[0] for line in lines[1:4]] == ["frame 1/3", "frame 2/3", "frame 3/3"]
+    for part in ("steps/s", "| iter 3.", "| err ", "% avg ", "% max", "| ETA 0:00:"):
+        assert part in lines[1]
+    assert lines[4].startswith("weir: baked 3 frames to ")
+    assert len(lines) == 5
+
+
+def test_quiet(scene_dict, write_scene, run_weir, tmp_path):
+    result = run_weir("bake", write_scene(scene_dict), "--out", tmp_path / "o", "--quiet")
+    assert result.returncode == 0 and result.stderr == "" and result.stdout == ""
+
+
+def test_progress_redraws_one_line_on_a_tty():
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    from weir.bake import FrameStats
+    term = Terminal()
+    progress = Progress(term)
+    stats = FrameStats(1, 10, 3.5, 4, 0.004, 0.02, 1.0, 0.1, {})
+    progress.frame(stats, 2, 10, 20, 0.1)
+    progress.frame(stats, 2, 20, 20, 0.2)
+    progress.close()
+    text = term.getvalue()
+    assert text.count("\r") == 2 and text.count("\n") == 1 and text.endswith("\n")
+    assert "frame 1/2 | 100.0 steps/s | iter 3.5 | err 0.40% avg 2.00% max | ETA 0:00:00" in text
+
+
+def test_bake_api(scene_dict, write_scene, tmp_path):
+    scene = load_scene(write_scene(scene_dict))
+    result = bake(scene, tmp_path / "api", frames=2, threads=1, progress=False)
+    assert result.status == "complete" and result.frames == (1, 2)
+    assert result.particles == SMALL_SCENE_PARTICLES
+    assert [s.steps for s in result.stats] == [10, 10]
+    assert result.out_dir == tmp_path / "api"
+    assert frame_names(result.out_dir) == ["frame_0001.ply", "frame_0002.ply"]
+
+
+def test_cancel_event_stops_the_bake(scene_dict, write_scene, tmp_path):
+    import threading
+    cancel = threading.Event()
+    cancel.set()
+    result = bake(load_scene(write_scene(scene_dict)), tmp_path / "c", progress=False,
+                  cancel=cancel)
+    assert result.status == "interrupted" and result.frames == ()
+    assert manifest(tmp_path / "c")["status"] == "interrupted"
+    assert frame_names(tmp_path / "c") == []
+
+
+def test_rebake_replaces_old_frames(scene_dict, write_scene, run_weir, tmp_path):
+    path, out = write_scene(scene_dict), tmp_path / "bake"
+    assert run_weir("bake", path, "--out", out, "-q").returncode == 0
+    (out / "notes.txt").write_text("mine")
+    assert run_weir("bake", path, "--out", out, "-q", "--frames", "1").returncode == 0
+    assert frame_names(out) == ["frame_0001.ply"]
+    assert manifest(out)["frames"] == [1]
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_no_particle_output(scene_dict, write_scene, tmp_path):
+    scene_dict["output"] = {"particles": False}
+    result = bake(load_scene(write_scene(scene_dict)), tmp_path / "o", frames=2, progress=False)
+    assert result.frames == (1, 2) and frame_names(tmp_path / "o") == []
+    assert manifest(tmp_path / "o")["files"] == []
+
+
+CLI_ERRORS = {
+    "missing scene": (["bake", "{tmp}/none.toml", "--out", "{out}"],
+                      "none.toml: scene file not found"),
+    "typo in scene": (["bake", "{typo}", "--out", "{out}"], "did you mean 'frames'?"),
+    "negative frames": (["bake", "{scene}", "--out", "{out}", "--frames", "-1"],
+                        "argument --frames: must be >= 1, got -1"),
+    "zero frames": (["bake", "{scene}", "--out", "{out}", "--frames", "0"], "must be >= 1"),
+    "text frames": (["bake", "{scene}", "--out", "{out}", "--frames", "ten"],
+                    "argument --frames: expected an integer, got 'ten'"),
+    "negative threads": (["bake", "{scene}", "--out", "{out}", "--threads", "-2"],
+                         "argument --threads: must be >= 0"),
+    "no --out": (["bake", "{scene}"], "the following arguments are required: --out"),
+    "no command": ([], "the following arguments are required: COMMAND"),
+    "unknown command": (["cook", "{scene}"], "invalid choice: 'cook'"),
+    "unknown option": (["bake", "{scene}", "--out", "{out}", "--fps", "3"],
+                       "unrecognized arguments"),
+}
+
+
+@pytest.mark.parametrize("args, expected", CLI_ERRORS.values(), ids=CLI_ERRORS.keys())
+def test_cli_errors_are_one_line(args, expected, scene_dict, write_scene, run_weir, tmp_path):
+    scene = write_scene(scene_dict)
+    scene_dict["simulation"]["framse"] = scene_dict["simulation"].pop("frames")
+    typo = write_scene(scene_dict, "typo.toml")
+    out = tmp_path / "out"
+    filled = [a.format(tmp=tmp_path, out=out, scene=scene, typo=typo) for a in args]
+    result = run_weir(*filled)
+    assert result.returncode == 2
+    assert expected in one_error_line(result)
+    assert not out.exists()
+
+
+def test_output_path_is_a_file(scene_dict, write_scene, run_weir, tmp_path):
+    target = tmp_path / "taken"
+    target.write_text("keep")
+    result = run_weir("bake", write_scene(scene_dict), "--out", target)
+    assert result.returncode == 2
+    assert "taken: exists and is not a folder" in one_error_line(result)
+    assert target.read_text() == "keep"
+
+
+def test_version_and_help(run_weir):
+    version = run_weir("--version")
+    assert version.returncode == 0 and version.stdout.strip() == f"weir {__version__}"
+    usage = run_weir("bake", "--help")
+    assert usage.returncode == 0 and "--frames N" in usage.stdout and "--threads T" in usage.stdout
+
+
+def test_ctrl_c_stops_cleanly(scene_dict, write_scene, start_weir, tmp_path):
+    scene_dict["simulation"]["frames"] = 100_000
+    out = tmp_path / "bake"
+    proc = start_weir("bake", write_scene(scene_dict), "--out", out, "--quiet")
+    deadline = time.monotonic() + 60
+    while not (out / "frame_0002.ply").exists():
+        assert proc.poll() is None, proc.communicate()[1]
+        assert time.monotonic() < deadline, "frame 2 never appeared"
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.startswith("weir: interrupted at frame ") and err.count("\n") == 1
+    m = manifest(out)
+    assert m["status"] == "interrupted" and m["message"] in err
+    frames = frame_names(out)
+    assert len(frames) >= 2
+    assert m["files"] == frames and len(m["frame_stats"]) == len(frames)
+    assert m["frames"] == list(range(1, len(frames) + 1))
+    assert_no_temp_files(out)
+    for name in frames:
+        check_frame(out / name, SMALL_SCENE_PARTICLES)
+
+
+def test_blow_up_names_the_frame(scene_dict, write_scene, run_weir, tmp_path):
+    # dt = 0.015 s allows 0.5 * h / dt = 3.3 m/s; the column's first splash exceeds it.
+    scene_dict["simulation"].update(time_step=0.015, fps=25, frames=40)
+    out = tmp_path / "bake"
+    result = run_weir("bake", write_scene(scene_dict), "--out", out, "--threads", "1")
+    assert result.returncode == 1, result.stderr
+    line = result.stderr.splitlines()[-1]
+    assert "Traceback" not in result.stderr
+    assert line.startswith("weir: error: simulation blew up at frame ")
+    assert "m/s allowed by time_step 0.015 s" in line and "lower time_step" in line
+    frame = int(line.split("at frame ")[1].split()[0])
+    m = manifest(out)
+    assert m["status"] == "failed" and m["message"] in line
+    assert frame >= 2, "pick a scene that blows up later so that earlier frames exist"
+    assert m["frames"] == list(range(1, frame))
+    assert frame_names(out) == [f"frame_{f:04d}.ply" for f in range(1, frame)]
+    assert_no_temp_files(out)
+    for name in frame_names(out):
+        check_frame(out / name, SMALL_SCENE_PARTICLES)
+
+
+def test_initial_speed_beyond_the_limit_blows_up_at_frame_1(scene_dict, write_scene, tmp_path):
+    from weir.errors import SimulationError
+    scene_dict["fluid_box"][0]["velocity"] = [0.0, 0.0, 80.0]  # limit: 0.5 * 0.1 / 0.002 = 25 m/s
+    with pytest.raises(SimulationError, match=r"blew up at frame 1 \(step 1,"):
+        bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
+    assert manifest(tmp_path / "o")["status"] == "failed"
+
+
+DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"
+
+
+def test_default_scene_bakes_a_frame(run_weir, tmp_path):
+    out = tmp_path / "dam"
+    result = run_weir("bake", DAM_BREAK, "--out", out, "--frames", "1", timeout=600)
+    assert result.returncode == 0, result.stderr
+    check_frame(out / "frame_0001.ply", 20_736, box_max=(1.6, 0.6, 1.0))
+    assert manifest(out)["steps_per_frame"] == 40
+
+
+@pytest.mark.slow
+def test_default_scene_bakes_two_seconds(run_weir, tmp_path):
+    out = tmp_path / "dam"
+    result = run_weir("bake", DAM_BREAK, "--out", out, timeout=1800)
+    assert result.returncode == 0, result.stderr
+    m = manifest(out)
+    assert m["status"] == "complete" and m["frames"] == list(range(1, 51))
+    assert len(frame_names(out)) == 50
+    for name in ("frame_0001.ply", "frame_0025.ply", "frame_0050.ply"):
+        check_frame(out / name, 20_736, box_max=(1.6, 0.6, 1.0))
+
+
+def test_ply_round_trip(tmp_path):
+    n = 5
+    rng = np.random.default_rng(1)
+    pos, vel = rng.random((3, n), dtype=np.float32), rng.random((3, n), dtype=np.float32)
+    density = np.full(n, 1000.0, np.float32)
+    pressure = np.arange(n, dtype=np.float32)
+    ids = np.array([3, 1, 4, 0, 2], np.int32)
+    vertices = particle_vertices(pos, vel, density, pressure, ids)
+    assert vertices.dtype == PARTICLE_DTYPE
+    path = tmp_path / "f.ply"
+    write_ply(path, vertices, comments=["made by a test"])
+    data = path.read_bytes()
+    header = data[: data.index(b"end_header\n") + 11].decode()
+    assert header.startswith("ply\nformat binary_little_endian 1.0\ncomment made by a test\n"
+                             "element vertex 5\nproperty float x\n")
+    assert header.endswith("property float pressure\nproperty int id\nend_header\n")
+    assert len(data) == len(header) + n * 36
+    ours = read_ply(path)
+    np.testing.assert_array_equal(ours["y"], pos[1])
+    np.testing.assert_array_equal(ours["vz"], vel[2])
+    np.testing.assert_array_equal(ours["id"], ids)
+    ply = plyfile.PlyData.read(str(path))
+    assert ply.comments == ["made by a test"]
+    np.testing.assert_array_equal(ply["vertex"].data["pressure"], pressure)
+    assert_no_temp_files(tmp_path)
+
+
+def test_ply_writer_checks_shapes():
+    with pytest.raises(ValueError, match=r"pos: expected shape \(3, 2\)"):
+        z = np.zeros(2, np.float32)
+        particle_vertices(np.zeros((2, 3), np.float32), np.zeros((3, 2)), z, z, np.arange(2))
+
+
+def test_failed_write_leaves_no_temp_file(tmp_path):
+    vertices = np.zeros(4, PARTICLE_DTYPE)
+    (tmp_path / "frame_0001.ply").mkdir()  # os.replace onto a folder fails
+    with pytest.raises(OSError):
+        write_ply(tmp_path / "frame_0001.ply", vertices)
+    assert_no_temp_files(tmp_path)
+
+
+def test_read_ply_refuses_what_it_cannot_read(tmp_path):
+    from weir.ply import PlyError
+    path = tmp_path / "a.ply"
+    path.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
+    with pytest.raises(PlyError, match="binary_little_endian"):
+        read_ply(path)
+    path.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 2\n"
+                     b"property float x\nend_header\n\0\0\0\0")
+    with pytest.raises(PlyError, match="expected 8 bytes"):
+        read_ply(path)

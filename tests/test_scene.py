@@ -1,0 +1,364 @@
+"""Scene files: defaults, particle lattices, and a clear error for each bad scene.
+
+Every bad scene is run through ``weir bake`` (``cli.main``) to check that it
+exits with status 2, prints one line naming the file and the key, and writes
+nothing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, SMALL_SCENE_PARTICLES
+from weir import cli
+from weir.scene import (Fluid, Obstacle, Output, Scene, SceneError, Simulation, load_scene,
+                        parse_scene)
+
+DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"
+
+
+def bake_error(path: Path, tmp_path: Path, capsys) -> str:
+    """Run ``weir bake path``; assert it fails cleanly and writes nothing; return stderr."""
+    out = tmp_path / "out"
+    status = cli.main(["bake", str(path), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert not out.exists()
+    assert err.startswith("weir: error: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    return err
+
+
+def _set(table: str, key: str, value):
+    def change(d):
+        d.setdefault(table, {})[key] = value
+    return change
+
+
+def _rename(table: str, old: str, new: str):
+    def change(d):
+        t = d[table][0] if isinstance(d[table], list) else d[table]
+        t[new] = t.pop(old)
+    return change
+
+
+def _box(key: str, value, index: int = 0):
+    def change(d):
+        d["fluid_box"][index][key] = value
+    return change
+
+
+def _add_box(lo, hi):
+    def change(d):
+        d["fluid_box"].append({"min": lo, "max": hi})
+    return change
+
+
+def _move_table(old: str, new: str):
+    def change(d):
+        d[new] = d.pop(old)
+    return change
+
+
+def _delete(table: str):
+    def change(d):
+        del d[table]
+    return change
+
+
+BAD_SCENES = {
+    "typo key": (_rename("simulation", "particle_radius", "particle_radious"),
+                 ["[simulation] unknown key 'particle_radious'",
+                  "did you mean 'particle_radius'?"]),
+    "typo key in box": (_rename("fluid_box", "max", "maximum"),
+                        ["[[fluid_box]] #1 unknown key 'maximum'", "did you mean 'max'?"]),
+    "unknown key without match": (_set("fluid", "colour", "blue"),
+                                  ["[fluid] unknown key 'colour'", "valid: 'rest_density'"]),
+    "typo table": (_move_table("simulation", "simulaton"),
+                   ["unknown table [simulaton]", "did you mean [simulation]?"]),
+    "typo array table": (_move_table("fluid_box", "fluid_boxes"),
+                         ["unknown table [fluid_boxes]", "did you mean [[fluid_box]]?"]),
+    "top-level key": (lambda d: d.update(frames=3),
+                      ["unknown top-level key 'frames'", "did you mean [simulation] frames?"]),
+    "single box table": (lambda d: d.update(fluid_box=d["fluid_box"][0]),
+                         ["[fluid_box] must be an array of tables", "[[fluid_box]]"]),
+    "array simulation": (lambda d: d.update(simulation=[d["simulation"]]),
+                         ["[simulation] is a single table"]),
+    "string for number": (_set("simulation", "particle_radius", "0.025"),
+                          ["[simulation] particle_radius: expected a number",
+                           'the string "0.025"']),
+    "bool for number": (_set("simulation", "time_step", True),
+                        ["[simulation] time_step: expected a number", "the boolean true"]),
+    "float for integer": (_set("simulation", "frames", 2.5),
+                          ["[simulation] frames: expected an integer, got 2.5"]),
+    "number for bool": (_set("simulation", "clamp_pressure", 1),
+                        ["clamp_pressure: expected true or false"]),
+    "short vector": (_set("simulation", "gravity", [0.0, -9.81]),
+                     ["[simulation] gravity: expected a list of 3 numbers"]),
+    "nan": (_set("simulation", "particle_radius", math.nan),
+            ["particle_radius: expected a finite number"]),
+    "negative radius": (_set("simulation", "particle_radius", -0.025),
+                        ["[simulation] particle_radius = -0.025: must be > 0"]),
+    "zero radius": (_set("simulation", "particle_radius", 0), ["particle_radius = 0: must be > 0"]),
+    "zero time step": (_set("simulation", "time_step", 0.0), ["time_step = 0.0: must be > 0"]),
+    "zero fps": (_set("simulation", "fps", 0), ["fps = 0: must be > 0"]),
+    "zero frames": (_set("simulation", "frames", 0), ["frames = 0: must be >= 1"]),
+    "zero density error": (_set("simulation", "density_error", 0.0),
+                           ["density_error = 0.0: must be > 0 and < 1"]),
+    "density error 1": (_set("simulation", "density_error", 1),
+                        ["density_error = 1: must be > 0 and < 1"]),
+    "zero min iterations": (_set("simulation", "min_iterations", 0),
+                            ["min_iterations = 0: must be >= 1"]),
+    "max below min": (lambda d: d["simulation"].update(min_iterations=5, max_iterations=4),
+                      ["[simulation] max_iterations = 4 is less than min_iterations = 5"]),
+    "negative threads": (_set("simulation", "threads", -1), ["threads = -1: must be >= 0"]),
+    "bad method": (_set("simulation", "method", "akinci"),
+                   ['method = "akinci": must be one of "nie", "ihmsen"']),
+    "no step per frame": (lambda d: d["simulation"].update(time_step=0.1, fps=25),
+                          ["time_step = 0.1 s is longer than a frame", "0 steps per frame"]),
+    "zero rest density": (_set("fluid", "rest_density", 0),
+                          ["[fluid] rest_density = 0: must be > 0"]),
+    "negative viscosity": (_set("fluid", "viscosity", -0.1),
+                           ["[fluid] viscosity = -0.1: must be between 0 and 1"]),
+    "viscosity above 1": (_set("fluid", "viscosity", 1.5),
+                          ["viscosity = 1.5: must be between 0 and 1"]),
+    "negative mass": (_set("fluid", "mass", -1.0), ["[fluid] mass = -1.0: must be >= 0"]),
+    "flat container": (lambda d: d["container"].update(max=[0.6, 0.3, 0.0]),
+                       ["[container] min = [0.0, 0.0, 0.0] must be below max", "(not on z)"]),
+    "missing container": (_delete("container"), ["missing table [container]"]),
+    "no fluid": (_delete("fluid_box"), ["the scene has no fluid", "[[fluid_box]]"]),
+    "missing box key": (lambda d: d["fluid_box"][0].pop("max"),
+                        ["[[fluid_box]] #1 is missing the key 'max'"]),
+    "inverted box": (_box("max", [0.3, 0.0, 0.4]), ["[[fluid_box]] #1 min", "(not on y)"]),
+    "box outside": (_add_box([0.4, 0.0, 0.0], [0.7, 0.3, 0.2]),
+                    ["[[fluid_box]] #2", "is not inside the container", "along x"]),
+    "thin box": (_add_box([0.4, 0.0, 0.0], [0.44, 0.3, 0.2]),
+                 ["[[fluid_box]] #2 is 0.04 m thick along x", "spacing", "no particles"]),
+    "overlapping boxes": (_add_box([0.2, 0.0, 0.0], [0.5, 0.3, 0.2]),
+                          ["[[fluid_box]] #1 and [[fluid_box]] #2 overlap"]),
+    "bad sampling": (lambda d: d.update(obstacle=[{"mesh": "bunny.obj", "sampling": "grid"}]),
+                     ['[[obstacle]] #1 sampling = "grid": must be one of']),
+    "missing mesh": (lambda d: d.update(obstacle=[{"mesh": "bunny.obj"}]),
+                     ['[[obstacle]] #1 mesh "bunny.obj": file not found']),
+    "bad output": (_set("output", "particles", "yes"),
+                   ["[output] particles: expected true or false"]),
+}
+
+
+@pytest.mark.parametrize("change, expected", BAD_SCENES.values(), ids=BAD_SCENES.keys())
+def test_bad_scene_gives_clear_error_and_writes_nothing(change, expected, scene_dict, write_scene,
+                                                         tmp_path, capsys):
+    change(scene_dict)
+    path = write_scene(scene_dict, "dam.toml")
+    err = bake_error(path, tmp_path, capsys)
+    assert f"weir: error: {path}: " in err
+    for text in expected:
+        assert text in err
+
+
+def test_bad_scene_raises_scene_error(scene_dict, write_scene):
+    scene_dict["simulation"]["particle_radious"] = 0.01
+    with pytest.raises(SceneError, match="did you mean 'particle_radius'"):
+        load_scene(write_scene(scene_dict))
+
+
+def test_missing_file(tmp_path, capsys):
+    err = bake_error(tmp_path / "nothere.toml", tmp_path, capsys)
+    assert "nothere.toml: scene file not found" in err
+
+
+def test_folder_instead_of_file(tmp_path, capsys):
+    (tmp_path / "scenes.toml").mkdir()
+    assert "scenes.toml: is a folder, not a scene file" in bake_error(
+        tmp_path / "scenes.toml", tmp_path, capsys)
+
+
+def test_toml_syntax_error_names_the_line(write_scene, tmp_path, capsys):
+    path = write_scene("[simulation]\nframes = 3\nparticle_radius = \n", "broken.toml")
+    err = bake_error(path, tmp_path, capsys)
+    assert "broken.toml: not a valid TOML file" in err
+    assert "line 3" in err
+
+
+def test_binary_file_is_not_toml(write_scene, tmp_path, capsys):
+    path = write_scene(b"ply\nformat binary_little_endian 1.0\n\x00\xff\xfe\x80", "frame.ply")
+    assert "frame.ply: not a TOML file" in bake_error(path, tmp_path, capsys)
+
+
+def test_defaults(write_scene):
+    path = write_scene({"container": {"min": [0, 0, 0], "max": [1, 0.5, 0.6]},
+                        "fluid_box": [{"min": [0, 0, 0], "max": [0.3, 0.5, 0.5]}]})
+    scene = load_scene(path)
+    assert scene.simulation == Simulation()
+    assert scene.fluid == Fluid()
+    assert (scene.simulation.particle_radius, scene.simulation.time_step) == (0.0125, 0.001)
+    assert (scene.simulation.fps, scene.simulation.frames) == (25, 50)
+    assert scene.simulation.gravity == (0.0, 0.0, -9.81)
+    assert scene.simulation.method == "nie"
+    assert scene.output.particles is True
+    assert scene.obstacles == ()
+    assert scene.steps_per_frame == 40
+    assert scene.frame_time == pytest.approx(0.04)
+    assert scene.fluid_boxes[0].velocity == (0.0, 0.0, 0.0)
+    assert scene.particle_count == 12 * 20 * 20
+    assert scene.path == path and scene.source == path.read_text()
+
+
+def test_integers_are_accepted_for_numbers(scene_dict, write_scene):
+    scene_dict["fluid"] = {"rest_density": 998}
+    scene = load_scene(write_scene(scene_dict))
+    assert scene.fluid.rest_density == 998.0 and isinstance(scene.fluid.rest_density, float)
+    assert scene.container.min == (0.0, 0.0, 0.0)
+
+
+def test_default_scene():
+    scene = load_scene(DAM_BREAK)
+    assert scene.box_counts() == [(24, 24, 36)]
+    assert scene.particle_count == 20_736
+    assert scene.container.max == (1.6, 0.6, 1.0)
+    assert scene.steps_per_frame == 40
+    assert scene.simulation.frames * scene.frame_time == pytest.approx(2.0)
+    assert scene.fluid.viscosity == 0.01
+
+
+def test_lattice_of_a_fluid_box(scene_dict, write_scene):
+    scene = load_scene(write_scene(scene_dict))
+    positions, velocities = scene.fluid_particles()
+    assert positions.shape == velocities.shape == (SMALL_SCENE_PARTICLES, 3)
+    assert positions.dtype == velocities.dtype == np.float64
+    r, d = 0.025, 0.05
+    for axis, count in enumerate((6, 6, 8)):
+        layers = np.unique(positions[:, axis].round(9))
+        np.testing.assert_allclose(layers, r + d * np.arange(count), atol=1e-12)
+    assert np.unique(positions.round(9), axis=0).shape[0] == SMALL_SCENE_PARTICLES
+    assert not velocities.any()
+
+
+def test_lattice_count_survives_rounding(scene_dict, write_scene):
+    # 0.7 - 0.4 = 0.29999999999999993: still 6 layers of spacing 0.05 m.
+    scene_dict["container"]["max"] = [1.0, 0.3, 0.5]
+    scene_dict["fluid_box"] = [{"min": [0.4, 0.0, 0.0], "max": [0.7, 0.3, 0.3]}]
+    scene = load_scene(write_scene(scene_dict))
+    assert scene.box_counts() == [(6, 6, 6)]
+    assert scene.fluid_particles()[0].shape == (216, 3)
+
+
+def test_boxes_keep_their_velocity(scene_dict, write_scene):
+    scene_dict["fluid_box"].append({"min": [0.35, 0.0, 0.0], "max": [0.6, 0.3, 0.1],
+                                    "velocity": [1.0, 0.0, -0.5]})
+    scene = load_scene(write_scene(scene_dict))
+    positions, velocities = scene.fluid_particles()
+    assert scene.box_counts() == [(6, 6, 8), (5, 6, 2)]
+    assert positions.shape[0] == scene.particle_count == SMALL_SCENE_PARTICLES + 60
+    moving = positions[:, 0] > 0.35
+    assert moving.sum() == 60
+    np.testing.assert_array_equal(velocities[moving], [[1.0, 0.0, -0.5]] * 60)
+    assert not velocities[~moving].any()
+
+
+def test_touching_boxes_do_not_overlap(scene_dict, write_scene):
+    scene_dict["fluid_box"].append({"min": [0.3, 0.0, 0.0], "max": [0.6, 0.3, 0.1]})
+    positions, _ = load_scene(write_scene(scene_dict)).fluid_particles()
+    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() == pytest.approx(0.05)
+
+
+def test_overrides_are_validated(scene_dict, write_scene):
+    path = write_scene(scene_dict)
+    scene = load_scene(path, overrides={"simulation": {"frames": 7}})
+    assert scene.simulation.frames == 7
+    assert scene.with_overrides({"simulation": {"threads": 1}}).simulation.threads == 1
+    with pytest.raises(SceneError, match=r"\[simulation\] frames = -2: must be >= 1"):
+        scene.with_overrides({"simulation": {"frames": -2}})
+    with pytest.raises(SceneError, match="unknown key 'frame'"):
+        load_scene(path, overrides={"simulation": {"frame": 2}})
+
+
+def test_to_dict_round_trips(scene_dict, write_scene):
+    scene = load_scene(write_scene(scene_dict))
+    again = parse_scene(scene.to_dict(), scene.path, scene.source)
+    assert again == scene
+    assert scene.to_dict()["simulation"]["particle_radius"] == 0.025
+    assert scene.to_dict()["fluid"]["viscosity"] == 0.01
+
+
+def test_obstacle_is_stored(scene_dict, write_scene, tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "bunny.obj").write_text("v 0 0 0\n")
+    scene_dict["obstacle"] = [{"mesh": "meshes/bunny.obj", "scale": 2, "rotation": [0, 0, 90],
+                               "sampling": "vertices"}]
+    obstacle, = load_scene(write_scene(scene_dict)).obstacles
+    assert obstacle.mesh == str((tmp_path / "meshes" / "bunny.obj").resolve())
+    assert obstacle.scale == (2.0, 2.0, 2.0)
+    assert obstacle.rotation == (0.0, 0.0, 90.0)
+    assert obstacle.translation == (0.0, 0.0, 0.0)
+    assert obstacle.sampling == "vertices"
+
+
+def test_obstacle_scale_must_be_positive(scene_dict, write_scene, tmp_path):
+    (tmp_path / "bunny.obj").write_text("v 0 0 0\n")
+    scene_dict["obstacle"] = [{"mesh": "bunny.obj", "scale": [1, 0, 1]}]
+    with pytest.raises(SceneError, match=r"\[\[obstacle\]\] #1 scale = \[1, 0, 1\]: must be > 0"):
+        load_scene(write_scene(scene_dict))
+
+
+def test_schema_rows_are_dataclass_fields():
+    # Every table field carries its kind, so a new key is one new field.
+    from weir.scene import TABLES
+    for table in TABLES.values():
+        for f in dataclasses.fields(table.cls):
+            assert callable(f.metadata["kind"]), f.name
+    assert set(TABLES) == {"simulation", "fluid", "container", "fluid_box", "obstacle", "output"}
+    assert {f.name for f in dataclasses.fields(Scene)} >= {t.attr for t in TABLES.values()}
+
+
+def test_solver_params(scene_dict, write_scene):
+    scene_dict["fluid"] = {"mass": 0.002, "viscosity": 0.05}
+    p = load_scene(write_scene(scene_dict)).solver_params(threads=1)
+    assert p.mass == 0.002 and p.particle_mass == 0.002 and p.viscosity == 0.05
+    assert p.threads == 1
+    assert p.box_max == (0.6, 0.3, 0.5)
+    assert load_scene(DAM_BREAK).solver_params().particle_mass == pytest.approx(0.015625)
+
+
+def test_too_many_particles_for_memory_fails_fast(write_scene, tmp_path, capsys):
+    # 1200^3 = 1.7e9 particles (~500 GB) in a 10 m container: refused before allocating.
+    path = write_scene({
+        "simulation": {"particle_radius": 1e-4},
+        "container": {"min": [0, 0, 0], "max": [10, 10, 10]},
+        "fluid_box": [{"min": [0, 0, 0], "max": [0.24, 0.24, 0.24]}],
+    }, "huge.toml")
+    start = time.perf_counter()
+    err = bake_error(path, tmp_path, capsys)
+    assert time.perf_counter() - start < 1.0
+    assert "huge.toml: 1,728,000,000 particles need about" in err
+    assert "GB is available" in err and "increase [simulation] particle_radius" in err
+
+
+def test_more_particles_than_ids(write_scene, tmp_path, capsys):
+    path = write_scene({
+        "simulation": {"particle_radius": 1e-4},
+        "container": {"min": [0, 0, 0], "max": [1, 1, 1]},
+        "fluid_box": [{"min": [0, 0, 0], "max": [1, 1, 1]}],
+    })
+    assert "more than the 2,147,483,647 Weir supports" in bake_error(path, tmp_path, capsys)
+
+
+def test_readme_example_scene_shows_the_defaults(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Scene files"):readme.index("## Command line")]
+    text = section.split("```toml\n")[1].split("```")[0]
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "bunny.obj").write_text("v 0 0 0\n")
+    (tmp_path / "readme.toml").write_text(text)
+    scene = load_scene(tmp_path / "readme.toml")
+    assert scene.simulation == Simulation() and scene.fluid == Fluid()
+    assert scene.obstacles[0] == Obstacle(mesh=scene.obstacles[0].mesh)
+    assert scene.output == Output()
+    assert scene.steps_per_frame == 40
