@@ -208,6 +208,34 @@ static inline int32_t scan_cells(const grid_t *g, const float *x, const float *y
     return count;
 }
 
+/* In-place inclusive prefix sum of a[0..n) in two parallel passes (each
+ * thread sums its chunk, then adds the totals of the chunks before it);
+ * part holds one slot per thread. Returns the total; entries that would
+ * pass INT32_MAX are left wrapped, the caller refuses such totals. */
+static int64_t prefix_sum(int32_t *a, int64_t n, double *part, int threads)
+{
+    int64_t total = 0;
+#pragma omp parallel num_threads(threads)
+    {
+        int t = omp_get_thread_num(), T = omp_get_num_threads();
+        int64_t lo = n * t / T, hi = n * (t + 1) / T, run = 0;
+        for (int64_t i = lo; i < hi; i++)
+            run += a[i];
+        part[t * WEIR_PAD] = (double)run;
+#pragma omp barrier
+        int64_t base = 0;
+        for (int u = 0; u < t; u++)
+            base += (int64_t)part[u * WEIR_PAD];
+        for (int64_t i = lo; i < hi; i++) {
+            base += a[i];
+            a[i] = (int32_t)base;
+        }
+        if (t == T - 1)
+            total = base;
+    }
+    return total;
+}
+
 /* Build the CSR neighbour list of the (sorted) positions; grows the index
  * array only when a denser state than ever before needs it. */
 int grid_neighbors(weir_sim *s, const weir_particles *p)
@@ -221,16 +249,12 @@ int grid_neighbors(weir_sim *s, const weir_particles *p)
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < n; i++)
         off[i + 1] = scan_cells(g, x, y, z, i, h2, NULL, 0);
+    int64_t total = prefix_sum(off + 1, n, s->partial, s->threads);
     off[0] = 0;
-    int64_t total = 0;
-    for (int64_t i = 0; i < n; i++) {
-        total += off[i + 1];
-        if (total > INT32_MAX) {
-            weir_set_error("more than 2^31 neighbour pairs (%lld particles): the fluid is "
-                           "far too compressed or too large", (long long)n);
-            return 1;
-        }
-        off[i + 1] = (int32_t)total;
+    if (total > INT32_MAX) {
+        weir_set_error("more than 2^31 neighbour pairs (%lld particles): the fluid is "
+                       "far too compressed or too large", (long long)n);
+        return 1;
     }
     if (total > nl->cap) {
         int64_t cap = total + total / 4 + 1024;
