@@ -33,6 +33,15 @@ static int check_params(const weir_params *p)
                        p->time_step, p->rest_density, p->mass);
         return 1;
     }
+    if (p->method != 0 && p->method != 1) {
+        weir_set_error("method must be 0 (nie) or 1 (ihmsen), got %d", p->method);
+        return 1;
+    }
+    if (!(p->surface_tension >= 0.0) || !(p->friction >= 0.0 && p->friction <= 1.0)) {
+        weir_set_error("need surface_tension >= 0 and 0 <= friction <= 1 (got %g, %g)",
+                       p->surface_tension, p->friction);
+        return 1;
+    }
     if (!(p->density_error > 0.0) || !(p->viscosity >= 0.0) || p->min_iterations < 1
         || p->max_iterations < p->min_iterations || p->threads < 0) {
         weir_set_error("need density_error > 0, viscosity >= 0, 1 <= min_iterations <= "
@@ -70,7 +79,12 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));
     s->nl.cap = 40 * capacity + 1024;
     s->nl.indices = malloc(sizeof(int32_t) * s->nl.cap);
-    if (!s->partial || !s->nl.offsets || !s->nl.indices) {
+    /* empty fluid-boundary lists until a boundary is set: the loops over
+     * them then run zero times, with no branch on the method */
+    s->bnl.offsets = calloc(capacity + 1, sizeof(int32_t));
+    s->bnl.cap = 1024;
+    s->bnl.indices = malloc(sizeof(int32_t) * s->bnl.cap);
+    if (!s->partial || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets || !s->bnl.indices) {
         weir_set_error("out of memory for %lld particles", (long long)capacity);
         weir_sim_free(s);
         return NULL;
@@ -89,6 +103,9 @@ void weir_sim_free(weir_sim *s)
     grid_free(&s->grid);
     free(s->nl.offsets);
     free(s->nl.indices);
+    free(s->bnl.offsets);
+    free(s->bnl.indices);
+    free(s->bstart);
     free(s->partial);
     free(s);
 }
@@ -96,6 +113,11 @@ void weir_sim_free(weir_sim *s)
 double weir_sim_delta(const weir_sim *s)
 {
     return s->delta;
+}
+
+int weir_sim_set_boundary(weir_sim *s, weir_boundary *b)
+{
+    return boundary_set(s, b);
 }
 
 static int check_particles(const weir_sim *s, const weir_particles *p)

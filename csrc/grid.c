@@ -11,6 +11,7 @@
  * the positions at the start of the step and reused by all PCISPH iterations,
  * as the paper does (section 4.1).
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 #include <omp.h>
@@ -107,9 +108,8 @@ static inline int64_t cell_linear(const grid_t *g, int32_t ix, int32_t iy, int32
 }
 
 /* Gather src[perm[k]] into tmp, then copy back: applies the sort to one row. */
-static void permute_f(const grid_t *g, float *a, float *tmp, int64_t n, int threads)
+static void permute_f(const int32_t *perm, float *a, float *tmp, int64_t n, int threads)
 {
-    const int32_t *perm = g->perm;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (int64_t k = 0; k < n; k++)
         tmp[k] = a[perm[k]];
@@ -119,7 +119,8 @@ static void permute_f(const grid_t *g, float *a, float *tmp, int64_t n, int thre
 /* Stable counting sort of key[0..n) into perm; start[c] = first slot of
  * rank c. Thread t owns particles [n t / T, n (t + 1) / T) and the cursor
  * row count[t]: rank c's slots go to thread 0's particles first, then 1's. */
-static void counting_sort(grid_t *g, int64_t n, int threads)
+static void counting_sort(grid_t *g, const int32_t *key, int64_t n, int32_t *perm,
+                          int32_t *start, int threads)
 {
     const int64_t nc = g->ncells;
 #pragma omp parallel num_threads(threads)
@@ -129,24 +130,33 @@ static void counting_sort(grid_t *g, int64_t n, int threads)
         int64_t lo = n * t / T, hi = n * (t + 1) / T;
         memset(cnt, 0, sizeof(int32_t) * nc);
         for (int64_t i = lo; i < hi; i++)
-            cnt[g->key[i]]++;
+            cnt[key[i]]++;
 #pragma omp barrier
 #pragma omp single
         {
             int32_t run = 0;
             for (int64_t c = 0; c < nc; c++) {
-                g->start[c] = run;
+                start[c] = run;
                 for (int u = 0; u < T; u++) {
                     int32_t k = g->count[u * nc + c];
                     g->count[u * nc + c] = run;
                     run += k;
                 }
             }
-            g->start[nc] = run;
+            start[nc] = run;
         }
         for (int64_t i = lo; i < hi; i++)
-            g->perm[cnt[g->key[i]]++] = (int32_t)i;
+            perm[cnt[key[i]]++] = (int32_t)i;
     }
+}
+
+static void cell_keys(const grid_t *g, const float *x, const float *y, const float *z,
+                      int64_t n, int32_t *key, int threads)
+{
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int64_t i = 0; i < n; i++)
+        key[i] = g->rank[cell_linear(g, cell_coord(g, x[i], 0), cell_coord(g, y[i], 1),
+                                     cell_coord(g, z[i], 2))];
 }
 
 void grid_sort(weir_sim *s, weir_particles *p)
@@ -154,19 +164,16 @@ void grid_sort(weir_sim *s, weir_particles *p)
     grid_t *g = &s->grid;
     int64_t n = p->n;
     const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-    for (int64_t i = 0; i < n; i++)
-        g->key[i] = g->rank[cell_linear(g, cell_coord(g, x[i], 0), cell_coord(g, y[i], 1),
-                                        cell_coord(g, z[i], 2))];
-    counting_sort(g, n, s->threads);
+    cell_keys(g, x, y, z, n, g->key, s->threads);
+    counting_sort(g, g->key, n, g->perm, g->start, s->threads);
 
     float *ftmp = p->pred;  /* scratch row, overwritten by the predictor later */
     for (int k = 0; k < 3; k++) {
-        permute_f(g, p->pos + k * n, ftmp, n, s->threads);
-        permute_f(g, p->vel + k * n, ftmp, n, s->threads);
+        permute_f(g->perm, p->pos + k * n, ftmp, n, s->threads);
+        permute_f(g->perm, p->vel + k * n, ftmp, n, s->threads);
     }
-    permute_f(g, p->density, ftmp, n, s->threads);
-    permute_f(g, p->pressure, ftmp, n, s->threads);
+    permute_f(g->perm, p->density, ftmp, n, s->threads);
+    permute_f(g->perm, p->pressure, ftmp, n, s->threads);
     const int32_t *perm = g->perm;
     int32_t *itmp = g->itmp;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
@@ -175,12 +182,14 @@ void grid_sort(weir_sim *s, weir_particles *p)
     memcpy(p->id, itmp, sizeof(int32_t) * n);
 }
 
-/* Visit the neighbours j != i of particle i with |x_i - x_j| < h. With
- * FILL == 0 only count them; else write them to out. Returns the count. */
-static inline int32_t scan_cells(const grid_t *g, const float *x, const float *y,
-                                 const float *z, int64_t i, float h2, int32_t *out, int fill)
+/* Visit the particles j != skip of src (sorted by cell, cell ranges in
+ * start) with |x - x_j| < h. With fill == 0 only count them; else write
+ * them to out. With wsum, add W(|x - x_j|) to it. Returns the count. */
+static inline int32_t scan_cells(const grid_t *g, const int32_t *start, const float *sx,
+                                 const float *sy, const float *sz, float xi, float yi, float zi,
+                                 int64_t skip, float h2, int32_t *out, int fill,
+                                 const kernel_t *ker, float *wsum)
 {
-    float xi = x[i], yi = y[i], zi = z[i];
     int32_t cx = cell_coord(g, xi, 0), cy = cell_coord(g, yi, 1), cz = cell_coord(g, zi, 2);
     int32_t count = 0;
     for (int32_t iz = cz - 1; iz <= cz + 1; iz++) {
@@ -193,12 +202,14 @@ static inline int32_t scan_cells(const grid_t *g, const float *x, const float *y
                 if (ix < 0 || ix >= g->dims[0])
                     continue;
                 int32_t r = g->rank[cell_linear(g, ix, iy, iz)];
-                for (int32_t j = g->start[r]; j < g->start[r + 1]; j++) {
-                    float dx = xi - x[j], dy = yi - y[j], dz = zi - z[j];
+                for (int32_t j = start[r]; j < start[r + 1]; j++) {
+                    float dx = xi - sx[j], dy = yi - sy[j], dz = zi - sz[j];
                     float d2 = dx * dx + dy * dy + dz * dz;
-                    if (d2 < h2 && j != i) {
+                    if (d2 < h2 && j != skip) {
                         if (fill)
                             out[count] = j;
+                        if (wsum)
+                            *wsum += kernel_w(ker, sqrtf(d2));
                         count++;
                     }
                 }
@@ -236,19 +247,22 @@ static int64_t prefix_sum(int32_t *a, int64_t n, double *part, int threads)
     return total;
 }
 
-/* Build the CSR neighbour list of the (sorted) positions; grows the index
- * array only when a denser state than ever before needs it. */
-int grid_neighbors(weir_sim *s, const weir_particles *p)
+/* Build the CSR list of the neighbours in src (nsrc particles, cell ranges
+ * in start) of each fluid particle; self excluded when src is the fluid.
+ * The index array grows only when a denser state than ever before needs it. */
+static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const int32_t *start,
+                      const float *src, int64_t nsrc, int self)
 {
     const grid_t *g = &s->grid;
-    nlist_t *nl = &s->nl;
     int64_t n = p->n;
     const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
+    const float *sx = src, *sy = src + nsrc, *sz = src + 2 * nsrc;
     float h2 = s->ker.h2;
     int32_t *off = nl->offsets;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < n; i++)
-        off[i + 1] = scan_cells(g, x, y, z, i, h2, NULL, 0);
+        off[i + 1] = scan_cells(g, start, sx, sy, sz, x[i], y[i], z[i], self ? i : -1, h2,
+                                NULL, 0, NULL, NULL);
     int64_t total = prefix_sum(off + 1, n, s->partial, s->threads);
     off[0] = 0;
     if (total > INT32_MAX) {
@@ -269,6 +283,58 @@ int grid_neighbors(weir_sim *s, const weir_particles *p)
     int32_t *idx = nl->indices;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < n; i++)
-        scan_cells(g, x, y, z, i, h2, idx + off[i], 1);
+        scan_cells(g, start, sx, sy, sz, x[i], y[i], z[i], self ? i : -1, h2, idx + off[i], 1,
+                   NULL, NULL);
     return 0;
+}
+
+/* Fluid-fluid and fluid-boundary lists of the (sorted) fluid positions. */
+int grid_neighbors(weir_sim *s, const weir_particles *p)
+{
+    if (build_list(s, p, &s->nl, s->grid.start, p->pos, p->n, 1))
+        return 1;
+    if (s->bnd.n > 0)
+        return build_list(s, p, &s->bnl, s->bstart, s->bnd.pos, s->bnd.n, 0);
+    return 0;
+}
+
+/* Sort the boundary particles by z-order once (positions and normals, in
+ * place) and record each cell's range in s->bstart. */
+int grid_sort_boundary(weir_sim *s, weir_boundary *b)
+{
+    grid_t *g = &s->grid;
+    int64_t n = b->n;
+    int32_t *key = malloc(sizeof(int32_t) * (n + 1)), *perm = malloc(sizeof(int32_t) * (n + 1));
+    float *tmp = malloc(sizeof(float) * (n + 1));
+    if (!s->bstart)
+        s->bstart = malloc(sizeof(int32_t) * (g->ncells + 1));
+    if (!key || !perm || !tmp || !s->bstart) {
+        free(key);
+        free(perm);
+        free(tmp);
+        weir_set_error("out of memory for %lld boundary particles", (long long)n);
+        return 1;
+    }
+    cell_keys(g, b->pos, b->pos + n, b->pos + 2 * n, n, key, s->threads);
+    counting_sort(g, key, n, perm, s->bstart, s->threads);
+    for (int k = 0; k < 3; k++) {
+        permute_f(perm, b->pos + k * n, tmp, n, s->threads);
+        permute_f(perm, b->normal + k * n, tmp, n, s->threads);
+    }
+    free(key);
+    free(perm);
+    free(tmp);
+    return 0;
+}
+
+/* Sum of W over the boundary particles within h of boundary particle i,
+ * itself included: the number density of eq. (5). Set-up work, not per step. */
+float grid_boundary_number_density(const weir_sim *s, int64_t i)
+{
+    const float *b = s->bnd.pos;
+    int64_t n = s->bnd.n;
+    float w = s->ker.w0;
+    scan_cells(&s->grid, s->bstart, b, b + n, b + 2 * n, b[i], b[n + i], b[2 * n + i], i,
+               s->ker.h2, NULL, 0, &s->ker, &w);
+    return w;
 }

@@ -28,6 +28,9 @@ typedef struct {
     int64_t cap;                /* entries allocated in indices */
 } nlist_t;
 
+#define WEIR_FLY_NEIGHBORS 5    /* fewer fluid neighbours: isolated */
+#define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
+
 struct weir_sim {
     weir_params prm;
     kernel_t ker;
@@ -47,7 +50,10 @@ struct weir_sim {
     float edge_mtt[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* along the edge */
     float edge_mab[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* a, b */
     grid_t grid;
-    nlist_t nl;
+    nlist_t nl;                 /* fluid-fluid */
+    weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
+    int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
+    nlist_t bnl;                /* fluid-boundary */
     double *partial;            /* (threads * WEIR_PAD) reduction slots */
 };
 
@@ -58,6 +64,12 @@ int grid_init(weir_sim *s);
 void grid_free(grid_t *g);
 void grid_sort(weir_sim *s, weir_particles *p);
 int grid_neighbors(weir_sim *s, const weir_particles *p);
+int grid_sort_boundary(weir_sim *s, weir_boundary *b);
+float grid_boundary_number_density(const weir_sim *s, int64_t i);
+
+/* boundary.c */
+int boundary_set(weir_sim *s, weir_boundary *b);
+void ihmsen_correct(const weir_sim *s, const weir_particles *p, float *x, float *v);
 
 /* walls.c */
 void walls_init(weir_sim *s);

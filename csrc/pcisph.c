@@ -17,6 +17,24 @@
  * The density error is the mean over particles of max(rho* - rho0, 0)/rho0:
  * free-surface particles (rho* < rho0) count as zero error, so they cannot
  * cancel compressed ones as a signed mean would.
+ *
+ * Solids (boundary.c): boundary particles k with masses m_k add
+ * m_k W(x*_i - x_k) to the density (eq. (7)) and the boundary force
+ * -2 p_i / rho0^2 sum_k m_k grad W(x*_i - x_k) inside the loop (eq. (9),
+ * with the same factor 2 as the fluid term above: a boundary particle acts
+ * as fluid at p_i). The two methods differ in the masses (eq. (6) or the
+ * fluid mass) and in the baseline's direct forcing pass, chosen once per
+ * step, not in the hot loops.
+ *
+ * Corrected kernel (eq. (10)-(11)): with m_j / rho_j = m / rho0 constant, as
+ * section 4.3 takes them, alpha(x_i) = 1 / sum_j (m/rho0) W_ij = rho0 / rho*_i
+ * and the corrected density sum_j m W_ij alpha(x_i) is rho0. Applied where
+ * the kernel sum is deficient (alpha > 1, the free surface) this gives
+ * rho_bar_i = max(rho*_i, rho0): a particle short of neighbours is no longer
+ * read as expanded, so it gets no negative pressure and the loop does not
+ * stop early on it. The raw rho* is what the output reports.
+ * Surface tension: Becker & Teschner 2007, a_i = -kappa sum_j (x_i - x_j) W_ij
+ * (equal masses).
  */
 #include <math.h>
 #include <string.h>
@@ -60,6 +78,7 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
     const float c = (float)(s->prm.viscosity / s->prm.time_step * s->prm.mass
                             / s->prm.rest_density);
+    const float kappa = (float)s->prm.surface_tension;
     const float gx = (float)s->prm.gravity[0], gy = (float)s->prm.gravity[1],
                 gz = (float)s->prm.gravity[2];
     const double gnorm = sqrt(gx * gx + gy * gy + gz * gz);
@@ -68,7 +87,7 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     const kernel_t ker = s->ker;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < n; i++) {
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f, sup[3];
+        float sx = 0.0f, sy = 0.0f, sz = 0.0f, tx = 0.0f, ty = 0.0f, tz = 0.0f, sup[3];
         for (int32_t k = off[i]; k < off[i + 1]; k++) {
             int32_t j = nb[k];
             float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
@@ -76,13 +95,16 @@ static void external_forces(const weir_sim *s, weir_particles *p)
             sx += (vx[j] - vx[i]) * w;
             sy += (vy[j] - vy[i]) * w;
             sz += (vz[j] - vz[i]) * w;
+            tx += dx * w;
+            ty += dy * w;
+            tz += dz * w;
         }
         walls_support(s, x[i], y[i], z[i], sup);
         float f = p->pressure[i] * inv_pref;
         f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
-        ax[i] = gx + c * sx + f * sup[0];
-        ay[i] = gy + c * sy + f * sup[1];
-        az[i] = gz + c * sz + f * sup[2];
+        ax[i] = gx + c * sx - kappa * tx + f * sup[0];
+        ay[i] = gy + c * sy - kappa * ty + f * sup[1];
+        az[i] = gz + c * sz - kappa * tz + f * sup[2];
         p->pressure[i] = 0.0f;
     }
     memset(p->acc_p, 0, sizeof(float) * 3 * n);
@@ -100,57 +122,87 @@ static void predict(const weir_sim *s, weir_particles *p)
         xp[i] = x[i] + dt * (v[i] + dt * (ae[i] + ap[i]));
 }
 
-/* rho*_i from predicted positions (eq. (2) plus the walls), p_i += delta
- * (rho*_i - rho0). Returns the mean compression; *max_err gets the maximum
- * signed error. Per-thread partial sums are added in thread order, so the
- * result is the same on every run with the same thread count. */
-static double density_pressure(weir_sim *s, weir_particles *p, double *max_err)
+/* Density-error figures of one correction. */
+typedef struct {
+    double avg, max;            /* mean compression, maximum signed error */
+    double near_avg;            /* mean |error| of particles with boundary neighbours */
+    int64_t near;               /* their number */
+} density_report;
+
+/* rho*_i from predicted positions (eq. (7) plus the walls), p_i += delta
+ * (rho_bar_i - rho0). Per-thread partial sums are added in thread order, so
+ * the result is the same on every run with the same thread count. */
+static density_report density_pressure(weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
     const float *x = p->pred, *y = x + n, *z = y + n;
     const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
     const float m = (float)s->prm.mass, rho0 = (float)s->prm.rest_density;
     const float delta = (float)s->delta, inv_rho0 = 1.0f / rho0;
-    const int clamp = s->prm.clamp_pressure;
+    const int clamp = s->prm.clamp_pressure, corrected = s->prm.corrected_kernel;
+    const int64_t nbd = s->bnd.n;
+    const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
+    const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
     double *part = s->partial;
     for (int t = 0; t < s->threads; t++) {
         part[t * WEIR_PAD] = 0.0;
         part[t * WEIR_PAD + 1] = -INFINITY;
+        part[t * WEIR_PAD + 2] = 0.0;
+        part[t * WEIR_PAD + 3] = 0.0;
     }
 #pragma omp parallel num_threads(s->threads)
     {
-        double sum = 0.0, mx = -INFINITY;
+        double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
 #pragma omp for schedule(static)
         for (int64_t i = 0; i < n; i++) {
-            float w = ker.w0;
+            float w = ker.w0, wb = 0.0f;
             for (int32_t k = off[i]; k < off[i + 1]; k++) {
                 int32_t j = nb[k];
                 float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
                 w += kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
             }
-            float rho = m * w + walls_density(s, x[i], y[i], z[i]);
+            for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
+                int32_t j = bnb[k];
+                float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
+                wb += bm[j] * kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
+            }
+            float rho = m * w + wb + walls_density(s, x[i], y[i], z[i]);
             float err = (rho - rho0) * inv_rho0;
-            float pr = p->pressure[i] + delta * (rho - rho0);
+            float rho_bar = (corrected && rho < rho0) ? rho0 : rho;  /* eq. (10)-(11) */
+            float pr = p->pressure[i] + delta * (rho_bar - rho0);
             p->pressure[i] = (clamp && pr < 0.0f) ? 0.0f : pr;
             p->density[i] = rho;
             sum += err > 0.0f ? err : 0.0f;
             mx = err > mx ? err : mx;
+            if (boff[i + 1] > boff[i]) {
+                near_sum += fabsf(err);
+                near += 1.0;
+            }
         }
         int t = omp_get_thread_num();
         part[t * WEIR_PAD] = sum;
         part[t * WEIR_PAD + 1] = mx;
+        part[t * WEIR_PAD + 2] = near_sum;
+        part[t * WEIR_PAD + 3] = near;
     }
-    double total = 0.0, mx = -INFINITY;
+    density_report rep = {0.0, -INFINITY, 0.0, 0};
+    double near_sum = 0.0, near = 0.0;
     for (int t = 0; t < s->threads; t++) {
-        total += part[t * WEIR_PAD];
-        mx = part[t * WEIR_PAD + 1] > mx ? part[t * WEIR_PAD + 1] : mx;
+        rep.avg += part[t * WEIR_PAD];
+        rep.max = part[t * WEIR_PAD + 1] > rep.max ? part[t * WEIR_PAD + 1] : rep.max;
+        near_sum += part[t * WEIR_PAD + 2];
+        near += part[t * WEIR_PAD + 3];
     }
-    *max_err = n > 0 ? mx : 0.0;
-    return n > 0 ? total / (double)n : 0.0;
+    rep.avg = n > 0 ? rep.avg / (double)n : 0.0;
+    rep.max = n > 0 ? rep.max : 0.0;
+    rep.near = (int64_t)near;
+    rep.near_avg = near > 0.0 ? near_sum / near : 0.0;
+    return rep;
 }
 
-/* a_p,i = -m / rho0^2 sum_j (p_i + p_j) grad W(x*_i - x*_j) + wall term. */
+/* a_p,i = -m / rho0^2 sum_j (p_i + p_j) grad W(x*_i - x*_j) (eq. (8), see
+ * the header) - 2 p_i / rho0^2 sum_k m_k grad W(x*_i - x_k) (eq. (9)) + walls. */
 static void pressure_accel(const weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
@@ -159,10 +211,24 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
     const float rho0 = (float)s->prm.rest_density;
     const float c = (float)s->prm.mass / (rho0 * rho0), cw = 2.0f / (rho0 * rho0);
+    const int64_t nbd = s->bnd.n;
+    const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
+    const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < n; i++) {
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f, pi = pr[i];
+        float sx = 0.0f, sy = 0.0f, sz = 0.0f, pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
+        for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
+            int32_t j = bnb[k];
+            float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
+            float r = sqrtf(dx * dx + dy * dy + dz * dz);
+            if (r <= 0.0f)
+                continue;
+            float f = bm[j] * kernel_grad_scale(&ker, r);
+            bsx += f * dx;
+            bsy += f * dy;
+            bsz += f * dz;
+        }
         for (int32_t k = off[i]; k < off[i + 1]; k++) {
             int32_t j = nb[k];
             float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
@@ -176,16 +242,16 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
         }
         float g[3];
         walls_gradient(s, x[i], y[i], z[i], g);
-        ax[i] = -c * sx + cw * pi * g[0];
-        ay[i] = -c * sy + cw * pi * g[1];
-        az[i] = -c * sz + cw * pi * g[2];
+        ax[i] = -c * sx + cw * pi * (g[0] - bsx);
+        ay[i] = -c * sy + cw * pi * (g[1] - bsy);
+        az[i] = -c * sz + cw * pi * (g[2] - bsz);
     }
 }
 
 /* v += dt (a_ext + a_p); x += dt v; keep x inside the box (a safety net: the
- * wall force keeps particles r away). Returns the maximum speed, or NaN if
- * any velocity is not finite. */
-static double integrate(const weir_sim *s, weir_particles *p)
+ * wall force keeps particles r away). Fills the maximum speed (NaN if any
+ * velocity is not finite), kinetic energy and flying count of st. */
+static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
 {
     int64_t n = p->n;
     const float dt = (float)s->prm.time_step;
@@ -194,10 +260,19 @@ static double integrate(const weir_sim *s, weir_particles *p)
         lo[k] = (float)s->prm.box_min[k];
         hi[k] = (float)s->prm.box_max[k];
     }
+    const int32_t *off = s->nl.offsets;
+    const float fly2 = (float)(WEIR_FLY_SPEED * WEIR_FLY_SPEED);
+    double *part = s->partial;
     float vmax2 = 0.0f;
     int bad = 0;
-#pragma omp parallel for num_threads(s->threads) schedule(static) \
-    reduction(max : vmax2) reduction(| : bad)
+    int64_t flying = 0;
+    for (int t = 0; t < s->threads; t++)
+        part[t * WEIR_PAD] = 0.0;
+#pragma omp parallel num_threads(s->threads) reduction(max : vmax2) reduction(| : bad) \
+    reduction(+ : flying)
+    {
+    double ke = 0.0;
+#pragma omp for schedule(static)
     for (int64_t i = 0; i < n; i++) {
         float v2 = 0.0f;
         for (int k = 0; k < 3; k++) {
@@ -217,8 +292,17 @@ static double integrate(const weir_sim *s, weir_particles *p)
         }
         bad |= !(v2 < INFINITY);
         vmax2 = v2 > vmax2 ? v2 : vmax2;
+        ke += v2;
+        flying += (off[i + 1] - off[i] < WEIR_FLY_NEIGHBORS) && v2 > fly2;
     }
-    return bad ? NAN : sqrt((double)vmax2);
+    part[omp_get_thread_num() * WEIR_PAD] = ke;
+    }
+    double ke = 0.0;
+    for (int t = 0; t < s->threads; t++)
+        ke += part[t * WEIR_PAD];
+    st->kinetic_energy = 0.5 * s->prm.mass * ke;
+    st->flying = flying;
+    st->max_speed = bad ? NAN : sqrt((double)vmax2);
 }
 
 int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
@@ -233,24 +317,32 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     double t2 = omp_get_wtime();
     external_forces(s, p);
     double t3 = omp_get_wtime();
+    const int direct_forcing = s->prm.method == 1 && s->bnd.n > 0;
     int it = 0;
-    double avg = 0.0, mx = 0.0;
+    density_report rep = {0.0, 0.0, 0.0, 0};
     while (it < s->prm.max_iterations) {
         predict(s, p);
-        avg = density_pressure(s, p, &mx);
+        if (direct_forcing)
+            ihmsen_correct(s, p, p->pred, NULL);
+        rep = density_pressure(s, p);
         pressure_accel(s, p);
         it++;
-        if (it >= s->prm.min_iterations && avg < s->prm.density_error)
+        if (it >= s->prm.min_iterations && rep.avg < s->prm.density_error)
             break;
     }
     double t4 = omp_get_wtime();
-    double vmax = integrate(s, p);
+    integrate(s, p, st);
+    if (direct_forcing)
+        ihmsen_correct(s, p, p->pos, p->vel);
     double t5 = omp_get_wtime();
+    double vmax = st->max_speed;
     st->iterations = it;
-    st->avg_density_error = avg;
-    st->max_density_error = mx;
-    st->max_speed = vmax;
+    st->avg_density_error = rep.avg;
+    st->max_density_error = rep.max;
+    st->near_boundary = rep.near;
+    st->near_boundary_error = rep.near_avg;
     st->neighbor_pairs = s->nl.offsets[p->n];
+    st->boundary_pairs = s->bnl.offsets[p->n];
     st->t_sort = t1 - t0;
     st->t_neighbors = t2 - t1;
     st->t_forces = t3 - t2;

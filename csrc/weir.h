@@ -7,7 +7,8 @@
  * Particle memory is owned by the caller (numpy): every per-particle array is
  * a structure-of-arrays view, vectors stored as (3, n) rows x, y, z. The
  * simulation object owns only scratch space (grid tables, sort buffers,
- * neighbour lists). Every function returning int gives 0 on success and a
+ * neighbour lists). Boundary particles, once set, are also caller memory
+ * that must outlive the simulation object (the Python wrapper keeps them). Every function returning int gives 0 on success and a
  * non-zero code on failure; weir_last_error() then holds the message.
  */
 #ifndef WEIR_H
@@ -32,7 +33,18 @@ typedef struct {
     int32_t threads;          /* 0: all cores */
     double box_min[3];        /* container interior [m] */
     double box_max[3];
+    int32_t method;           /* boundary solids: 0 the paper's (eq. (5)-(9)), 1 Ihmsen 2010 */
+    int32_t corrected_kernel; /* 1: the paper's corrected kernel, eq. (10)-(11) */
+    double surface_tension;   /* Becker & Teschner 2007 kappa [1/s^2 per m^3 of neighbours] */
+    double friction;          /* Ihmsen baseline: share of tangential velocity removed */
 } weir_params;
+
+typedef struct {
+    int64_t n;
+    float *pos;               /* (3, n) boundary particles on the solid surfaces [m] */
+    float *normal;            /* (3, n) unit normals pointing out of the solid */
+    float *mass;              /* (n) out: eq. (6) weighted mass, or the fluid mass */
+} weir_boundary;
 
 typedef struct {
     int64_t n;
@@ -53,6 +65,11 @@ typedef struct {
     double max_density_error; /* max of (rho* - rho0) / rho0 */
     double max_speed;         /* [m/s] after integration */
     int64_t neighbor_pairs;   /* directed fluid-fluid pairs */
+    int64_t boundary_pairs;   /* fluid-boundary pairs */
+    int64_t near_boundary;    /* fluid particles with boundary neighbours */
+    double near_boundary_error; /* their mean |rho* - rho0| / rho0 */
+    double kinetic_energy;    /* [J] */
+    int64_t flying;           /* isolated (< 5 neighbours) particles faster than 0.5 m/s */
     double t_sort;            /* seconds per phase */
     double t_neighbors;
     double t_forces;
@@ -64,6 +81,7 @@ const char *weir_last_error(void);
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity);
 void weir_sim_free(weir_sim *sim);
 double weir_sim_delta(const weir_sim *sim);
+int weir_sim_set_boundary(weir_sim *sim, weir_boundary *b);
 int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
                        int32_t *indices, int64_t capacity);

@@ -42,6 +42,9 @@ def _check(status: int) -> None:
         raise SimulationError(ffi.string(lib.weir_last_error()).decode())
 
 
+METHODS = {"nie": 0, "ihmsen": 1}
+
+
 @dataclass(frozen=True)
 class SolverParams:
     """Parameters of the PCISPH solver, SI units.
@@ -57,6 +60,10 @@ class SolverParams:
     threads : OpenMP threads, 0 = all cores.
     clamp_pressure : keep pressures >= 0 (prevents free-surface clumping).
     mass : particle mass in kg; None derives rho0 * (2r)^3.
+    method : boundary method for solids, "nie" (the paper) or "ihmsen" (baseline).
+    corrected_kernel : the paper's corrected kernel, eq. (10)-(11).
+    surface_tension : Becker & Teschner kappa (1/s^2 per neighbour m^3), 0 = off.
+    friction : share of tangential velocity the ihmsen baseline removes at solids.
     """
 
     particle_radius: float
@@ -72,6 +79,10 @@ class SolverParams:
     threads: int = 0
     clamp_pressure: bool = True
     mass: float | None = None
+    method: str = "nie"
+    corrected_kernel: bool = True
+    surface_tension: float = 0.0
+    friction: float = 0.0
 
     @property
     def spacing(self) -> float:
@@ -100,6 +111,12 @@ class SolverParams:
         c.max_iterations = self.max_iterations
         c.clamp_pressure = int(bool(self.clamp_pressure))
         c.threads = self.threads
+        if self.method not in METHODS:
+            raise WeirError(f"method must be one of {sorted(METHODS)}, got {self.method!r}")
+        c.method = METHODS[self.method]
+        c.corrected_kernel = int(bool(self.corrected_kernel))
+        c.surface_tension = self.surface_tension
+        c.friction = self.friction
         for k in range(3):
             c.gravity[k] = self.gravity[k]
             c.box_min[k] = self.box_min[k]
@@ -117,6 +134,11 @@ class StepStats:
     max_density_error: float
     max_speed: float
     neighbor_pairs: int
+    boundary_pairs: int = 0
+    near_boundary: int = 0
+    near_boundary_error: float = 0.0
+    kinetic_energy: float = 0.0
+    flying: int = 0
     times: dict = field(default_factory=dict)
 
 
@@ -159,13 +181,19 @@ class Solver:
     positions : (n, 3) array_like, m
     velocities : (n, 3) array_like, m/s, optional (zero)
     ids : (n,) int array_like, optional (0 .. n-1)
+    boundary : ((nb, 3), (nb, 3)) array_like pair, optional
+        Boundary particles on solid surfaces and their outward unit normals.
+        They are sorted in z-order once; ``boundary_pos``, ``boundary_normal``
+        (3, nb) and ``boundary_mass`` (nb,) hold them (masses by eq. (6) for
+        the paper's method, the fluid mass for the baseline).
 
     The state lives in ``pos``/``vel`` (3, n) float32, ``density``,
     ``pressure`` (n,) float32 and ``ids`` (n,) int32. Particles are re-sorted
     in z-order every step: use ``ids`` to follow one.
     """
 
-    def __init__(self, params: SolverParams, positions, velocities=None, ids=None):
+    def __init__(self, params: SolverParams, positions, velocities=None, ids=None,
+                 boundary=None):
         positions = np.asarray(positions, dtype=np.float64)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
@@ -191,6 +219,48 @@ class Solver:
         if sim == ffi.NULL:
             raise WeirError(ffi.string(lib.weir_last_error()).decode())
         self._sim = ffi.gc(sim, lib.weir_sim_free)
+        self._set_boundary(boundary)
+
+    def _set_boundary(self, boundary) -> None:
+        if boundary is None:
+            points = normals = np.zeros((0, 3))
+        else:
+            points, normals = (np.asarray(a, dtype=np.float64) for a in boundary)
+        nb = points.shape[0] if points.ndim == 2 else -1
+        if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
+            raise WeirError(f"boundary: expected points and normals of shape (nb, 3), got "
+                            f"{points.shape} and {normals.shape}")
+        # The C side keeps pointers to these three arrays: private, shown read-only.
+        self._bpos = np.ascontiguousarray(points.T, dtype=np.float32)
+        self._bnormal = np.ascontiguousarray(normals.T, dtype=np.float32)
+        self._bmass = np.zeros(nb, np.float32)
+        b = ffi.new("weir_boundary *")
+        b.n = nb
+        b.pos = _ptr("float *", "boundary_pos", self._bpos, np.float32, (3, nb))
+        b.normal = _ptr("float *", "boundary_normal", self._bnormal, np.float32, (3, nb))
+        b.mass = _ptr("float *", "boundary_mass", self._bmass, np.float32, (nb,))
+        _check(lib.weir_sim_set_boundary(self._sim, b))
+
+    @staticmethod
+    def _read_only(a: np.ndarray) -> np.ndarray:
+        v = a.view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def boundary_pos(self) -> np.ndarray:
+        """(3, nb) boundary particle positions in m, z-sorted (read-only)."""
+        return self._read_only(self._bpos)
+
+    @property
+    def boundary_normal(self) -> np.ndarray:
+        """(3, nb) outward unit normals (read-only)."""
+        return self._read_only(self._bnormal)
+
+    @property
+    def boundary_mass(self) -> np.ndarray:
+        """(nb,) boundary masses in kg: eq. (6), or the fluid mass (read-only)."""
+        return self._read_only(self._bmass)
 
     def _particles(self):
         n = self.n
@@ -222,6 +292,11 @@ class Solver:
             max_density_error=s.max_density_error,
             max_speed=s.max_speed,
             neighbor_pairs=s.neighbor_pairs,
+            boundary_pairs=s.boundary_pairs,
+            near_boundary=s.near_boundary,
+            near_boundary_error=s.near_boundary_error,
+            kinetic_energy=s.kinetic_energy,
+            flying=s.flying,
             times={
                 "sort": s.t_sort,
                 "neighbors": s.t_neighbors,

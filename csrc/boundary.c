@@ -1,0 +1,96 @@
+/* boundary.c: solids of any shape as one layer of boundary particles.
+ *
+ * The paper's method (method 0, sections 4.1-4.2): each boundary particle
+ * b_i gets the number density rho_n(b_i) = sum_j W(x_bi - x_bj) over its
+ * boundary neighbours, itself included (eq. (5)), and the weighted mass
+ * m_w(b_i) = rho0 / rho_n(b_i) (eq. (6)): densely sampled regions get light
+ * particles, sparse regions heavy ones. The masses enter the fluid density
+ * (eq. (7)) and the boundary force (eq. (9)) in pcisph.c. Static solids:
+ * computed once, when the boundary is set.
+ *
+ * The baseline (method 1), Ihmsen, Akinci, Gissler, Teschner 2010, as the
+ * paper describes it (sections 2 and 5.2): boundary particles are frozen
+ * fluid particles with the fluid's own mass (no weighting), in the density
+ * and the pressure force alike; non-penetration comes from direct forcing
+ * inside the correction loop. Where the description leaves it open we chose:
+ * a fluid particle whose distance to the nearest boundary particle, along
+ * that particle's normal, is below r (its own radius) is moved back out to r
+ * along the normal; its velocity loses the component into the solid and the
+ * share `friction` of its tangential part. This runs on the predicted
+ * positions after each prediction and on the final state after integration.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <omp.h>
+
+#include "internal.h"
+
+int boundary_set(weir_sim *s, weir_boundary *b)
+{
+    if (b->n < 0 || b->n > INT32_MAX - 1 || (b->n > 0 && (!b->pos || !b->normal || !b->mass))) {
+        weir_set_error("boundary: %lld particles or NULL arrays", (long long)b->n);
+        return 1;
+    }
+    s->bnd = *b;
+    if (b->n == 0) {
+        memset(s->bnl.offsets, 0, sizeof(int32_t) * (s->capacity + 1));
+        return 0;
+    }
+    if (grid_sort_boundary(s, &s->bnd))
+        return 1;
+    const float rho0 = (float)s->prm.rest_density, m = (float)s->prm.mass;
+    float *mass = s->bnd.mass;
+    if (s->prm.method == 1) {
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+        for (int64_t i = 0; i < b->n; i++)
+            mass[i] = m;
+    } else {
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+        for (int64_t i = 0; i < b->n; i++)
+            mass[i] = rho0 / grid_boundary_number_density(s, i);  /* eq. (5), (6) */
+    }
+    return 0;
+}
+
+/* Ihmsen 2010 direct forcing (see the header): positions x (3, n), and
+ * velocities v (3, n) unless NULL. */
+void ihmsen_correct(const weir_sim *s, const weir_particles *p, float *x, float *v)
+{
+    const int64_t n = p->n, nb = s->bnd.n;
+    const float *bx = s->bnd.pos, *bn = s->bnd.normal;
+    const int32_t *off = s->bnl.offsets, *idx = s->bnl.indices;
+    const float r = (float)s->prm.particle_radius, keep = 1.0f - (float)s->prm.friction;
+#pragma omp parallel for num_threads(s->threads) schedule(static)
+    for (int64_t i = 0; i < n; i++) {
+        if (off[i] == off[i + 1])
+            continue;
+        float best = INFINITY;
+        int32_t kb = -1;
+        for (int32_t k = off[i]; k < off[i + 1]; k++) {
+            int32_t j = idx[k];
+            float dx = x[i] - bx[j], dy = x[n + i] - bx[nb + j], dz = x[2 * n + i] - bx[2 * nb + j];
+            float d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 < best) {
+                best = d2;
+                kb = j;
+            }
+        }
+        float nrm[3] = {bn[kb], bn[nb + kb], bn[2 * nb + kb]};
+        float dist = 0.0f;
+        for (int c = 0; c < 3; c++)
+            dist += (x[c * n + i] - bx[c * nb + kb]) * nrm[c];
+        if (dist >= r)
+            continue;
+        for (int c = 0; c < 3; c++)
+            x[c * n + i] += (r - dist) * nrm[c];
+        if (!v)
+            continue;
+        float vn = v[i] * nrm[0] + v[n + i] * nrm[1] + v[2 * n + i] * nrm[2];
+        float vin = vn < 0.0f ? vn : 0.0f;
+        for (int c = 0; c < 3; c++) {
+            float tangential = v[c * n + i] - vn * nrm[c];
+            v[c * n + i] = keep * tangential + (vn - vin) * nrm[c];
+        }
+    }
+}
