@@ -37,6 +37,10 @@ static int check_params(const weir_params *p)
         weir_set_error("method must be 0 (nie) or 1 (ihmsen), got %d", p->method);
         return 1;
     }
+    if (!(p->boundary_spacing > 0.0)) {
+        weir_set_error("boundary_spacing must be > 0 (got %g)", p->boundary_spacing);
+        return 1;
+    }
     if (!(p->surface_tension >= 0.0) || !(p->friction >= 0.0 && p->friction <= 1.0)) {
         weir_set_error("need surface_tension >= 0 and 0 <= friction <= 1 (got %g, %g)",
                        p->surface_tension, p->friction);

@@ -37,13 +37,14 @@ typedef struct {
     int32_t corrected_kernel; /* 1: the paper's corrected kernel, eq. (10)-(11) */
     double surface_tension;   /* Becker & Teschner 2007 kappa [1/s^2 per m^3 of neighbours] */
     double friction;          /* Ihmsen baseline: share of tangential velocity removed */
+    double boundary_spacing;  /* nominal spacing of the boundary sampling [m] */
 } weir_params;
 
 typedef struct {
     int64_t n;
     float *pos;               /* (3, n) boundary particles on the solid surfaces [m] */
     float *normal;            /* (3, n) unit normals pointing out of the solid */
-    float *mass;              /* (n) out: eq. (6) weighted mass, or the fluid mass */
+    float *mass;              /* (n) out: eq. (6) weighted mass, or the baseline's */
 } weir_boundary;
 
 typedef struct {

@@ -126,6 +126,35 @@ def test_frames_and_threads_override(scene_dict, write_scene, run_weir, tmp_path
     assert m["threads_used"] == 1
 
 
+RESOLUTIONS = """
+[resolution.coarse]
+particle_radius = 0.05
+frames = 1
+"""
+
+
+def test_resolution_option(scene_dict, write_scene, run_weir, tmp_path):
+    path = write_scene(scene_dict)
+    path.write_text(path.read_text() + RESOLUTIONS)
+    out = tmp_path / "bake"
+    result = run_weir("bake", path, "--out", out, "--resolution", "coarse", "--threads", "1")
+    assert result.returncode == 0, result.stderr
+    assert frame_names(out) == ["frame_0001.ply"]
+    m = manifest(out)
+    assert m["parameters"]["simulation"]["particle_radius"] == 0.05
+    assert m["parameters"]["resolution"] == {"coarse": {"particle_radius": 0.05, "frames": 1}}
+    check_frame(out / "frame_0001.ply", 3 * 3 * 4)
+    # --frames still overrides what the resolution says.
+    result = run_weir("bake", path, "--out", out, "--resolution", "coarse", "--frames", "2", "-q")
+    assert result.returncode == 0, result.stderr
+    assert frame_names(out) == ["frame_0001.ply", "frame_0002.ply"]
+    bad = run_weir("bake", path, "--out", tmp_path / "none", "--resolution", "corse")
+    assert bad.returncode == 2
+    line = one_error_line(bad)
+    assert "no resolution 'corse'" in line and "did you mean 'coarse'?" in line
+    assert not (tmp_path / "none").exists()
+
+
 def test_progress_is_one_line_per_frame_without_a_tty(scene_dict, write_scene, tmp_path, capsys):
     assert cli.main(["bake", str(write_scene(scene_dict)), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
@@ -245,6 +274,7 @@ def test_version_and_help(run_weir):
     assert version.returncode == 0 and version.stdout.strip() == f"weir {__version__}"
     usage = run_weir("bake", "--help")
     assert usage.returncode == 0 and "--frames N" in usage.stdout and "--threads T" in usage.stdout
+    assert "--resolution NAME" in usage.stdout
 
 
 def test_ctrl_c_stops_cleanly(scene_dict, write_scene, start_weir, tmp_path):

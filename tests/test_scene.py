@@ -71,6 +71,12 @@ def _delete(table: str):
     return change
 
 
+def _obstacle(**keys):
+    def change(d):
+        d["obstacle"] = [keys]
+    return change
+
+
 BAD_SCENES = {
     "typo key": (_rename("simulation", "particle_radius", "particle_radious"),
                  ["[simulation] unknown key 'particle_radious'",
@@ -147,6 +153,31 @@ BAD_SCENES = {
                      ['[[obstacle]] #1 mesh "bunny.obj": file not found']),
     "bad output": (_set("output", "particles", "yes"),
                    ["[output] particles: expected true or false"]),
+    "mesh and shape": (_obstacle(mesh="bunny.obj", shape="sphere"),
+                       ['[[obstacle]] #1 has both mesh = "bunny.obj" and shape = "sphere"',
+                        "give one of them"]),
+    "neither mesh nor shape": (_obstacle(scale=2.0),
+                               ["[[obstacle]] #1 needs a mesh file", 'shape = one of "sphere"']),
+    "unknown shape": (_obstacle(shape="tours"),
+                      ['[[obstacle]] #1 shape = "tours": unknown shape (did you mean "torus"?)',
+                       '"letters", "creature", "island"']),
+    "shape far from any": (_obstacle(shape="teapot"),
+                           ['shape = "teapot": unknown shape; the built-in shapes are "sphere"']),
+    "blank text": (_obstacle(shape="letters", text=" "),
+                   ['[[obstacle]] #1 text = " ": must contain at least one visible character']),
+    "negative spacing": (_obstacle(shape="plate", spacing=-0.01),
+                         ["[[obstacle]] #1 spacing = -0.01: must be >= 0"]),
+    "float seed": (_obstacle(shape="plate", seed=1.5),
+                   ["[[obstacle]] #1 seed: expected an integer, got 1.5"]),
+    "negative seed": (_obstacle(shape="plate", seed=-1), ["seed = -1: must be >= 0"]),
+    "shape typo key": (_obstacle(shape="plate", shapes="box"),
+                       ["[[obstacle]] #1 unknown key 'shapes'", "did you mean 'shape'?"]),
+    "negative surface tension": (_set("simulation", "surface_tension", -0.1),
+                                 ["[simulation] surface_tension = -0.1: must be >= 0"]),
+    "friction above 1": (_set("simulation", "friction", 1.5),
+                         ["[simulation] friction = 1.5: must be between 0 and 1"]),
+    "corrected kernel not bool": (_set("simulation", "corrected_kernel", "yes"),
+                                  ["[simulation] corrected_kernel: expected true or false"]),
 }
 
 
@@ -362,3 +393,233 @@ def test_readme_example_scene_shows_the_defaults(tmp_path):
     assert scene.obstacles[0] == Obstacle(mesh=scene.obstacles[0].mesh)
     assert scene.output == Output()
     assert scene.steps_per_frame == 40
+
+
+# Obstacles from built-in shapes, the boundary-method keys, resolutions, presets.
+
+PAPER_SCENES = {  # name: (fluid, boundary particles, dt) of the paper's Table 1
+    "cbd": (450_000, 8_000, 0.0012),
+    "shock": (750_000, 44_000, 0.0005),
+    "island": (1_000_000, 155_000, 0.0008),
+}
+
+PLAIN_SCENE = """
+[simulation]
+particle_radius = 0.025
+time_step = 0.002
+fps = 50
+frames = 3
+
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.3, 0.5]
+
+[[fluid_box]]
+min = [0.0, 0.0, 0.0]
+max = [0.3, 0.3, 0.4]
+"""
+
+RESOLUTION_SCENE = PLAIN_SCENE + """
+[resolution.coarse]
+particle_radius = 0.05
+frames = 1
+
+[resolution.fine]
+particle_radius = 0.0125
+time_step = 0.001
+gravity = [0.0, 0.0, -1.62]
+"""
+
+
+def test_shape_obstacle_is_stored(scene_dict, write_scene):
+    scene_dict["obstacle"] = [{"shape": "letters", "text": "CBD", "spacing": 0.01, "seed": 3,
+                               "translation": [0.3, 0.15, 0.0]},
+                              {"shape": "creature", "sampling": "random"}]
+    scene = load_scene(write_scene(scene_dict))
+    letters, creature = scene.obstacles
+    assert (letters.mesh, letters.shape, letters.text) == (None, "letters", "CBD")
+    assert (letters.spacing, letters.seed) == (0.01, 3)
+    assert scene.boundary_spacing(letters) == 0.01
+    assert (creature.text, creature.spacing, creature.seed) == ("SPH", 0.0, 0)
+    assert scene.boundary_spacing(creature) == pytest.approx(0.0375)
+    assert scene.boundary_spacing() == scene.boundary_spacing(None) == pytest.approx(0.0375)
+    assert [f.name for f in dataclasses.fields(Obstacle)] == [
+        "mesh", "shape", "text", "scale", "rotation", "translation", "sampling", "spacing", "seed"]
+
+
+def test_shape_obstacles_round_trip(scene_dict, write_scene):
+    scene_dict["obstacle"] = [{"shape": "island", "scale": [2, 2, 1]}]
+    scene = load_scene(write_scene(scene_dict))
+    data = scene.to_dict()
+    assert "mesh" not in data["obstacle"][0] and data["obstacle"][0]["shape"] == "island"
+    assert parse_scene(data, scene.path, scene.source) == scene
+    moved = scene.with_overrides({"simulation": {"frames": 2}})
+    assert moved.obstacles == scene.obstacles and moved.simulation.frames == 2
+
+
+def test_every_shape_name_is_accepted(scene_dict, write_scene):
+    from weir.shapes import SHAPES
+    scene_dict["obstacle"] = [{"shape": name} for name in SHAPES]
+    assert [o.shape for o in load_scene(write_scene(scene_dict)).obstacles] == list(SHAPES)
+
+
+def test_boundary_method_defaults():
+    sim = Simulation()
+    assert (sim.method, sim.corrected_kernel, sim.surface_tension, sim.friction) == (
+        "nie", True, 0.0, 0.0)
+
+
+def test_solver_params_pass_the_boundary_keys_once_the_core_has_them(scene_dict, write_scene,
+                                                                   monkeypatch):
+    import weir.core
+    scene_dict["simulation"].update(method="ihmsen", corrected_kernel=False,
+                                    surface_tension=0.5, friction=0.25)
+    scene = load_scene(write_scene(scene_dict))
+    scene.solver_params()  # whatever SolverParams has today
+
+    @dataclasses.dataclass(frozen=True)
+    class WithBoundary(weir.core.SolverParams):
+        method: str = "nie"
+        corrected_kernel: bool = True
+        surface_tension: float = 0.0
+        friction: float = 0.0
+
+    monkeypatch.setattr(weir.core, "SolverParams", WithBoundary)
+    p = scene.solver_params()
+    assert (p.method, p.corrected_kernel, p.surface_tension, p.friction) == (
+        "ihmsen", False, 0.5, 0.25)
+
+
+def test_resolution_is_applied_before_overrides(write_scene):
+    path = write_scene(RESOLUTION_SCENE)
+    plain = load_scene(path)
+    assert plain.simulation.particle_radius == 0.025 and plain.resolution is None
+    assert set(plain.resolutions) == {"coarse", "fine"}
+    coarse = load_scene(path, resolution="coarse")
+    assert coarse.simulation.particle_radius == 0.05 and coarse.simulation.frames == 1
+    assert coarse.simulation.time_step == 0.002  # not in the table: the file's value
+    assert coarse.particle_count == 3 * 3 * 4 and coarse.resolution == "coarse"
+    fine = load_scene(path, overrides={"simulation": {"time_step": 0.0005}}, resolution="fine")
+    assert fine.simulation.particle_radius == 0.0125
+    assert fine.simulation.gravity == (0.0, 0.0, -1.62)
+    assert fine.simulation.time_step == 0.0005  # the override wins
+    assert fine.with_overrides({"simulation": {"threads": 1}}).resolution == "fine"
+    assert parse_scene(fine.to_dict(), fine.path).resolutions == fine.resolutions
+
+
+def test_unknown_resolution_lists_those_available(write_scene):
+    path = write_scene(RESOLUTION_SCENE)
+    with pytest.raises(SceneError, match=r"no resolution 'coarser'.*did you mean 'coarse'\? "
+                       r"available: 'coarse', 'fine'"):
+        load_scene(path, resolution="coarser")
+    with pytest.raises(SceneError, match=r"no resolution 'paper'.*available: 'coarse', 'fine'"):
+        load_scene(path, resolution="paper")
+    with pytest.raises(SceneError, match=r"no resolution 'paper': the scene has no "
+                       r"\[resolution.NAME\] tables"):
+        load_scene(DAM_BREAK, resolution="paper")
+
+
+BAD_RESOLUTIONS = {
+    "typo key": ("[resolution.paper]\nparticle_radious = 0.0125\n",
+                 ["[resolution.paper] unknown key 'particle_radious'",
+                  "did you mean 'particle_radius'?"]),
+    "key of another table": ("[resolution.paper]\nviscosity = 0.1\n",
+                             ["[resolution.paper] unknown key 'viscosity'",
+                              "'viscosity' belongs in [fluid]"]),
+    "bad value": ("[resolution.paper]\ntime_step = -0.001\n",
+                  ["[resolution.paper] time_step = -0.001: must be > 0"]),
+    "bad type": ("[resolution.paper]\nframes = 2.5\n",
+                 ["[resolution.paper] frames: expected an integer, got 2.5"]),
+    "not a table": ("[resolution]\npaper = 0.0125\n",
+                    ["[resolution] must hold named tables", "[resolution.NAME]"]),
+    "array": ("[[resolution]]\nparticle_radius = 0.0125\n",
+              ["[resolution] must hold named tables"]),
+    "typo table": ("[resolutions.paper]\nparticle_radius = 0.0125\n",
+                   ["unknown table [resolutions]", "did you mean [resolution.NAME]?"]),
+}
+
+
+@pytest.mark.parametrize("table, expected", BAD_RESOLUTIONS.values(), ids=BAD_RESOLUTIONS.keys())
+def test_bad_resolution_table(table, expected, write_scene, tmp_path, capsys):
+    # Every resolution table is checked, whether it is applied or not.
+    path = write_scene(PLAIN_SCENE + table, "res.toml")
+    err = bake_error(path, tmp_path, capsys)
+    assert f"weir: error: {path}: " in err
+    for text in expected:
+        assert text in err
+
+
+def test_resolution_that_breaks_a_cross_check(write_scene):
+    path = write_scene(RESOLUTION_SCENE + "[resolution.slow]\ntime_step = 0.05\n")
+    assert load_scene(path).simulation.time_step == 0.002
+    with pytest.raises(SceneError, match="time_step = 0.05 s is longer than a frame"):
+        load_scene(path, resolution="slow")
+
+
+def _placed(obstacle: Obstacle):
+    """The obstacle's shape, scaled, rotated (XYZ Euler) and translated."""
+    import trimesh
+    from weir.shapes import make_shape
+    mesh = make_shape(obstacle.shape, obstacle.text)
+    mesh.apply_scale(obstacle.scale)
+    mesh.apply_transform(trimesh.transformations.euler_matrix(
+        *np.radians(obstacle.rotation), "sxyz"))
+    mesh.apply_translation(obstacle.translation)
+    return mesh
+
+
+@pytest.mark.parametrize("name", PAPER_SCENES)
+def test_paper_scene_preview_resolution(name):
+    scene = load_scene(ROOT / "presets" / "scenes" / f"{name}.toml")
+    assert scene.resolution is None and "paper" in scene.resolutions
+    assert 15_000 <= scene.particle_count <= 40_000
+    assert scene.simulation.method == "nie"
+    # A preview bake: at most ~3000 steps, each particle moving well under a
+    # spacing per step at 10 m/s.
+    assert scene.simulation.frames * scene.steps_per_frame <= 3000
+    assert 10.0 * scene.simulation.time_step < 0.3 * scene.spacing
+    text = scene.source
+    assert f"{scene.particle_count:,} fluid" in text  # the count stated in the comments
+
+
+@pytest.mark.parametrize("name", PAPER_SCENES)
+def test_paper_scene_paper_resolution(name):
+    fluid, boundary, dt = PAPER_SCENES[name]
+    scene = load_scene(ROOT / "presets" / "scenes" / f"{name}.toml", resolution="paper")
+    assert scene.resolution == "paper"
+    assert scene.simulation.particle_radius == 0.0125
+    assert scene.simulation.time_step == dt
+    assert scene.particle_count == pytest.approx(fluid, rel=0.1)
+    assert f"{scene.particle_count:,} fluid" in scene.source
+    obstacle, = scene.obstacles
+    assert obstacle.spacing == 0.0 and scene.boundary_spacing(obstacle) == pytest.approx(0.75 * 0.025)
+    # The geometry matches the paper's: sampled at the fluid spacing 2r its
+    # surface would hold the paper's boundary count (random sampling: one
+    # particle per spacing^2 on average, even sampling packs hexagonally).
+    per_area = {"random": 1.0, "even": 2.0 / math.sqrt(3.0)}[obstacle.sampling]
+    estimate = per_area * _placed(obstacle).area / scene.spacing ** 2
+    assert estimate == pytest.approx(boundary, rel=0.1)
+
+
+@pytest.mark.parametrize("name", PAPER_SCENES)
+def test_paper_scene_obstacle_fits_and_is_clear_of_the_fluid(name):
+    scene = load_scene(ROOT / "presets" / "scenes" / f"{name}.toml")
+    mesh = _placed(scene.obstacles[0])
+    lo, hi = mesh.bounds
+    assert (lo >= np.asarray(scene.container.min) - 1e-9).all()
+    assert (hi <= np.asarray(scene.container.max)).all()
+    positions, _ = scene.fluid_particles()
+    near = np.all((positions > lo - scene.spacing) & (positions < hi + scene.spacing), axis=1)
+    if near.any():
+        assert not mesh.contains(positions[near]).any()
+        gap = mesh.nearest.on_surface(positions[near])[1].min()
+        assert gap > 2 * scene.spacing
+
+
+def test_readme_lists_the_shapes_and_resolutions():
+    from weir.shapes import SHAPES
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Scene files"):readme.index("## Command line")]
+    for name in SHAPES:
+        assert f'"{name}"' in section, name
+    assert "[resolution." in section and "## Paper scenes" in readme

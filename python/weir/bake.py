@@ -61,6 +61,16 @@ class FrameStats:
         Seconds the frame took, writing excluded.
     times : dict
         Phase name -> seconds summed over the steps.
+    kinetic_energy : float
+        J, at the end of the frame.
+    flying : int
+        Isolated fluid particles (fewer than 5 neighbours) faster than
+        0.5 m/s at the end of the frame.
+    near_boundary_error : float
+        Mean over the steps of the mean |rho - rho0| / rho0 of the fluid
+        particles with boundary neighbours.
+    leaks : int
+        Fluid particles inside a solid obstacle at the end of the frame.
     """
 
     frame: int
@@ -72,6 +82,10 @@ class FrameStats:
     max_speed: float
     wall_time: float
     times: dict[str, float]
+    kinetic_energy: float = 0.0
+    flying: int = 0
+    near_boundary_error: float = 0.0
+    leaks: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become None)."""
@@ -161,10 +175,41 @@ def _import_core():
 
 def _new_solver(core, scene: Scene):
     positions, velocities = scene.fluid_particles()
+    boundary = _boundary(scene) if scene.obstacles else None
     try:
-        return core.Solver(scene.solver_params(), positions, velocities)
+        return core.Solver(scene.solver_params(), positions, velocities, boundary=boundary)
     except core.WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
+
+
+def _boundary(scene: Scene):
+    """Boundary particles of the scene's obstacles (cached per mesh and
+    spacing), without those farther than one support radius outside the
+    container, which can never touch the fluid."""
+    import numpy as np
+
+    from .boundary import boundary_particles
+
+    points, normals = boundary_particles(scene.obstacles, _scene_dir(scene),
+                                         scene.boundary_spacing(None))
+    h = 4.0 * scene.simulation.particle_radius
+    lo = np.asarray(scene.container.min) - h
+    hi = np.asarray(scene.container.max) + h
+    keep = np.all((points >= lo) & (points <= hi), axis=1)
+    return points[keep], normals[keep]
+
+
+def _scene_dir(scene: Scene) -> Path:
+    return scene.path.resolve().parent if scene.path else Path.cwd()
+
+
+def _inside_test(scene: Scene):
+    """The leak metric's inside test, or None for a scene without obstacles."""
+    if not scene.obstacles:
+        return None
+    from .boundary import Inside, load_mesh
+
+    return Inside([load_mesh(o, _scene_dir(scene)) for o in scene.obstacles])
 
 
 def _prepare_output(out: Path) -> Path:
@@ -212,6 +257,7 @@ class _Bake:
         self.frames: list[int] = []
         self.stats: list[FrameStats] = []
         self.steps = 0
+        self.inside = _inside_test(scene)
         self.threads_used: int | None = None
         self.clock = time.perf_counter()
         self.started = _now()
@@ -246,7 +292,8 @@ class _Bake:
             if self.stop.is_set():
                 return False
             records.append(self._step(frame))
-        stats = _frame_stats(frame, records, time.perf_counter() - start)
+        leaks = int(self.inside.contains(self.solver.positions()).sum()) if self.inside else 0
+        stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
         self._write_frame(frame)
         self.frames.append(frame)
         self.stats.append(stats)
@@ -322,6 +369,7 @@ class _Bake:
                         "particle_mass": p.particle_mass, "frame_time": scene.frame_time,
                         "max_speed_allowed": self.limit},
             "particles": self.solver.n,
+            "boundary_particles": int(self.solver.boundary_mass.size),
             "steps_per_frame": scene.steps_per_frame,
             "threads_used": self.threads_used,
             "frames_requested": self.total,
@@ -331,8 +379,9 @@ class _Bake:
         }
 
 
-def _frame_stats(frame: int, records: list, wall_time: float) -> FrameStats:
+def _frame_stats(frame: int, records: list, wall_time: float, leaks: int = 0) -> FrameStats:
     iterations = [r.iterations for r in records]
+    last = records[-1]
     return FrameStats(
         frame=frame, steps=len(records),
         iterations_mean=sum(iterations) / len(records),
@@ -341,7 +390,10 @@ def _frame_stats(frame: int, records: list, wall_time: float) -> FrameStats:
         density_error_max=max(r.max_density_error for r in records),
         max_speed=max(r.max_speed for r in records),
         wall_time=wall_time,
-        times={ph: sum(r.times.get(ph, 0.0) for r in records) for ph in PHASES})
+        times={ph: sum(r.times.get(ph, 0.0) for r in records) for ph in PHASES},
+        kinetic_energy=last.kinetic_energy, flying=last.flying,
+        near_boundary_error=sum(r.near_boundary_error for r in records) / len(records),
+        leaks=leaks)
 
 
 class Progress:

@@ -50,8 +50,14 @@ def _parser() -> argparse.ArgumentParser:
                       help="frames to bake (overrides [simulation] frames)")
     bake.add_argument("--threads", type=_count(0), metavar="T",
                       help="threads, 0 = all cores (overrides [simulation] threads)")
+    bake.add_argument("--resolution", metavar="NAME",
+                      help="apply the scene's [resolution.NAME] table to [simulation], "
+                      "e.g. --resolution paper")
     bake.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     bake.set_defaults(run=_bake)
+    from . import compare  # its options reuse _count, so it is imported here
+
+    compare.add_parser(commands)
     return parser
 
 
@@ -59,7 +65,7 @@ def _bake(args: argparse.Namespace) -> int:
     from .bake import bake
     from .scene import load_scene
 
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, resolution=args.resolution)
     result = bake(scene, args.out, frames=args.frames, threads=args.threads,
                   progress=not args.quiet)
     if result.status == "interrupted":

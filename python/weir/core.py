@@ -64,6 +64,8 @@ class SolverParams:
     corrected_kernel : the paper's corrected kernel, eq. (10)-(11).
     surface_tension : Becker & Teschner kappa (1/s^2 per neighbour m^3), 0 = off.
     friction : share of tangential velocity the ihmsen baseline removes at solids.
+    boundary_spacing : nominal spacing of the boundary sampling in m; None = 0.75 d.
+        The baseline's uniform boundary mass is m (boundary_spacing / d)^2.
     """
 
     particle_radius: float
@@ -83,6 +85,7 @@ class SolverParams:
     corrected_kernel: bool = True
     surface_tension: float = 0.0
     friction: float = 0.0
+    boundary_spacing: float | None = None
 
     @property
     def spacing(self) -> float:
@@ -117,6 +120,7 @@ class SolverParams:
         c.corrected_kernel = int(bool(self.corrected_kernel))
         c.surface_tension = self.surface_tension
         c.friction = self.friction
+        c.boundary_spacing = self.boundary_spacing or 0.75 * self.spacing
         for k in range(3):
             c.gravity[k] = self.gravity[k]
             c.box_min[k] = self.box_min[k]

@@ -5,8 +5,13 @@ fields are the rows of the schema (``_key(kind, default, check)``), and
 ``TABLES`` lists the tables. A later feature adds a key by adding one field
 and a table by adding one dataclass and one ``TABLES`` entry.
 
+``[resolution.NAME]`` tables are not a ``TABLES`` entry: each is a named set
+of ``[simulation]`` keys, validated like them and applied by
+``load_scene(path, resolution=NAME)`` before any overrides.
+
 Importing this module does not load the compiled core; only
 ``Scene.solver_params`` and ``Scene.check_memory`` import ``weir.core``.
+Built-in shape names come from ``weir.shapes``, which imports numpy only.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from typing import Any, Callable, NoReturn
 import numpy as np
 
 from .errors import WeirError
+from .shapes import DEFAULT_TEXT, SHAPES
 
 #: Lattice counts are floor(extent / spacing + LATTICE_EPS), so that an extent
 #: that is a whole number of spacings up to rounding gets all its layers.
@@ -31,6 +37,11 @@ MAX_PARTICLES = 2**31 - 1
 #: Bytes per particle of the float64 (n, 3) positions and velocities that
 #: ``fluid_particles`` builds before the solver copies them.
 SEED_BYTES_PER_PARTICLE = 48
+#: The top-level key of the ``[resolution.NAME]`` tables.
+RESOLUTION = "resolution"
+#: ``[simulation]`` keys that ``solver_params`` passes on once ``SolverParams``
+#: has them (the boundary methods are being added to the core).
+BOUNDARY_SOLVER_KEYS = ("method", "corrected_kernel", "surface_tension", "friction")
 
 
 class SceneError(WeirError):
@@ -115,6 +126,19 @@ def _all_positive(value: tuple[float, ...]) -> str | None:
     return None if all(v > 0 for v in value) else "must be > 0 on every axis"
 
 
+def _shape_name(value: str) -> str | None:
+    if value in SHAPES:
+        return None
+    close = difflib.get_close_matches(value, SHAPES, n=1)
+    hint = f" (did you mean {json.dumps(close[0])}?)" if close else ""
+    return (f"unknown shape{hint}; the built-in shapes are "
+            + ", ".join(json.dumps(c) for c in SHAPES))
+
+
+def _visible(value: str) -> str | None:
+    return None if value.strip() else "must contain at least one visible character"
+
+
 _REQUIRED = dataclasses.MISSING
 
 
@@ -151,7 +175,17 @@ class Simulation:
     clamp_pressure : bool
         Keep pressures >= 0 (prevents clumping at the free surface).
     method : str
-        Boundary method for solids, "nie" or "ihmsen" (not used yet).
+        Boundary method for solids: "nie" (the paper's weighted boundary
+        particles) or "ihmsen" (the Ihmsen et al. 2010 baseline).
+    corrected_kernel : bool
+        Use the paper's corrected kernel, eqs. (10)-(11), against negative
+        pressure at the free surface.
+    surface_tension : float
+        Becker & Teschner 2007 cohesion coefficient kappa, >= 0 (0 = none),
+        in the units of ``weir.core.SolverParams.surface_tension``.
+    friction : float
+        Tangential factor, 0 (free slip) to 1, of the ihmsen baseline's
+        velocity correction at solids.
     """
 
     particle_radius: float = _key(_number, 0.0125, _positive)
@@ -165,6 +199,9 @@ class Simulation:
     gravity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, -9.81))
     clamp_pressure: bool = _key(_boolean, True)
     method: str = _key(_string, "nie", _one_of("nie", "ihmsen"))
+    corrected_kernel: bool = _key(_boolean, True)
+    surface_tension: float = _key(_number, 0.0, _at_least(0))
+    friction: float = _key(_number, 0.0, _closed_interval(0, 1))
 
 
 @dataclass(frozen=True)
@@ -219,27 +256,43 @@ class FluidBox:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """``[[obstacle]]``: a solid given by a mesh (stored, not simulated yet).
+    """``[[obstacle]]``: a static solid, a mesh file or a built-in shape.
+
+    Exactly one of ``mesh`` and ``shape`` is given. The solid is scaled, then
+    rotated, then translated.
 
     Attributes
     ----------
-    mesh : str
-        Mesh file; a relative path is relative to the scene file.
+    mesh : str or None
+        Mesh file (OBJ, STL, PLY); relative to the scene file, stored resolved.
+    shape : str or None
+        A built-in shape, one of ``weir.shapes.SHAPES``.
+    text : str
+        The text of ``shape = "letters"`` (ignored otherwise).
     scale : tuple of 3 float
         Scale factors per axis (a single number scales uniformly).
     rotation : tuple of 3 float
-        Euler angles in degrees.
+        Euler angles in degrees, about X, then Y, then Z.
     translation : tuple of 3 float
         Offset in m.
     sampling : str
         Boundary particle sampling: "even", "vertices" or "random".
+    spacing : float
+        Boundary particle spacing in m; 0 means the fluid's spacing 2r
+        (see ``Scene.boundary_spacing``).
+    seed : int
+        Seed of the "random" sampling.
     """
 
-    mesh: str = _key(_string)
+    mesh: str | None = _key(_string, None)
+    shape: str | None = _key(_string, None, _shape_name)
+    text: str = _key(_string, DEFAULT_TEXT, _visible)
     scale: tuple[float, float, float] = _key(_scale, (1.0, 1.0, 1.0), _all_positive)
     rotation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
     translation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
     sampling: str = _key(_string, "even", _one_of("even", "vertices", "random"))
+    spacing: float = _key(_number, 0.0, _at_least(0))
+    seed: int = _key(_integer, 0, _at_least(0))
 
 
 @dataclass(frozen=True)
@@ -291,6 +344,10 @@ class Scene:
         The scene file as given (None for a scene built from a dict).
     source : str
         The scene file's text.
+    resolutions : dict
+        Resolution name -> its ``[simulation]`` keys as written (validated).
+    resolution : str or None
+        The resolution that ``load_scene`` applied, None for the file's own values.
     """
 
     simulation: Simulation
@@ -301,6 +358,8 @@ class Scene:
     output: Output
     path: Path | None = None
     source: str = ""
+    resolutions: dict[str, dict[str, Any]] = field(default_factory=dict, hash=False)
+    resolution: str | None = None
 
     @property
     def spacing(self) -> float:
@@ -325,6 +384,17 @@ class Scene:
     def particle_count(self) -> int:
         """Number of fluid particles, computed without creating them."""
         return sum(math.prod(s) for s in self.box_counts())
+
+    def boundary_spacing(self, obstacle: Obstacle | None = None) -> float:
+        """Spacing of an obstacle's boundary particles in m: its ``spacing``,
+        or the default 0.75 d = 1.5 r (also what ``obstacle=None`` gives).
+
+        At 0.75 d the weighted masses of eq. (6) keep the near-wall density
+        within 0.1 % whether the surface is sampled half or twice as densely;
+        at d * sqrt(2) a boundary particle has only 4 neighbours in the
+        support and the same figure is 1.4 % (tests/test_boundary_physics.py).
+        """
+        return (obstacle.spacing if obstacle is not None else 0.0) or 0.75 * self.spacing
 
     def fluid_particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Fill every fluid box on a lattice of spacing d = 2r.
@@ -357,13 +427,15 @@ class Scene:
         if threads is not None:
             return self.with_overrides({"simulation": {"threads": threads}}).solver_params()
         sim, fluid = self.simulation, self.fluid
+        boundary = {key: getattr(sim, key) for key in BOUNDARY_SOLVER_KEYS}
         return SolverParams(
             particle_radius=sim.particle_radius, time_step=sim.time_step,
             box_min=self.container.min, box_max=self.container.max,
             rest_density=fluid.rest_density, viscosity=fluid.viscosity,
             density_error=sim.density_error, min_iterations=sim.min_iterations,
             max_iterations=sim.max_iterations, gravity=sim.gravity,
-            threads=sim.threads, clamp_pressure=sim.clamp_pressure, mass=fluid.mass or None)
+            threads=sim.threads, clamp_pressure=sim.clamp_pressure, mass=fluid.mass or None,
+            boundary_spacing=self.boundary_spacing(), **boundary)
 
     def check_memory(self, threads: int | None = None) -> None:
         """Refuse, before anything is allocated, a scene larger than free memory.
@@ -384,14 +456,20 @@ class Scene:
                   "particle_radius (memory grows as 1/r^3) or shrink the fluid boxes")
 
     def to_dict(self) -> dict[str, Any]:
-        """All values after defaults, keyed like the TOML file."""
+        """All values after defaults, keyed like the TOML file.
+
+        Keys whose value is None (an obstacle's unused ``mesh`` or ``shape``)
+        are left out, as TOML has no null; the resolution tables are included.
+        """
         out: dict[str, Any] = {}
         for name, table in TABLES.items():
             value = getattr(self, table.attr)
             if table.array:
-                out[name] = [dataclasses.asdict(v) for v in value]
+                out[name] = [_asdict(v) for v in value]
             else:
-                out[name] = dataclasses.asdict(value)
+                out[name] = _asdict(value)
+        if self.resolutions:
+            out[RESOLUTION] = {name: dict(keys) for name, keys in self.resolutions.items()}
         return out
 
     def with_overrides(self, overrides: dict[str, dict[str, Any]]) -> Scene:
@@ -402,10 +480,16 @@ class Scene:
         overrides : dict
             Table name -> {key: value}, e.g. ``{"simulation": {"frames": 10}}``.
         """
-        return parse_scene(_merge(self.to_dict(), overrides), self.path, self.source)
+        scene = parse_scene(_merge(self.to_dict(), overrides), self.path, self.source)
+        return dataclasses.replace(scene, resolution=self.resolution)
 
 
-def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None) -> Scene:
+def _asdict(table: Any) -> dict[str, Any]:
+    return {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
+
+
+def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None,
+               resolution: str | None = None) -> Scene:
     """Read and validate a scene file.
 
     Parameters
@@ -413,12 +497,16 @@ def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = N
     path : str or Path
         The TOML file.
     overrides : dict, optional
-        Table name -> {key: value} replacing values of the file (validated).
+        Table name -> {key: value} replacing values of the file (validated),
+        applied after the resolution.
+    resolution : str, optional
+        Apply the file's ``[resolution.NAME]`` table to ``[simulation]``.
 
     Raises
     ------
     SceneError
-        For a missing or unreadable file, a TOML error or an invalid scene.
+        For a missing or unreadable file, a TOML error, an invalid scene or
+        a resolution the file does not define.
 
     Notes
     -----
@@ -431,18 +519,24 @@ def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = N
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         _fail(path, f"not a valid TOML file: {e}")
-    return parse_scene(_merge(data, overrides or {}), path, text)
+    if resolution is not None:
+        data = _merge(data, {"simulation": _pick_resolution(data, resolution, path)})
+    scene = parse_scene(_merge(data, overrides or {}), path, text)
+    return dataclasses.replace(scene, resolution=resolution)
 
 
 def parse_scene(data: dict[str, Any], path: Path | None = None, source: str = "") -> Scene:
     """Validate a scene given as a dict of tables (as ``tomllib`` returns it).
 
     ``path`` names the file in messages; relative mesh paths are relative to it.
+    ``[resolution.NAME]`` tables are validated and kept in ``Scene.resolutions``,
+    not applied (``load_scene`` applies one).
     """
     _check_top_level(data, path)
     sections = {t.attr: _parse_section(name, t, data.get(name), path)
                 for name, t in TABLES.items()}
-    scene = Scene(**sections, path=path, source=source)
+    resolutions = _parse_resolutions(data.get(RESOLUTION), path)
+    scene = Scene(**sections, path=path, source=source, resolutions=resolutions)
     scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path))
     for check in _SCENE_CHECKS:
         check(scene)
@@ -491,17 +585,53 @@ def _suggest(word: str, choices: list[str], show: Callable[[str], str] = repr) -
 
 def _check_top_level(data: dict[str, Any], path: Path | None) -> None:
     for name, value in data.items():
-        if name in TABLES:
+        if name in TABLES or name == RESOLUTION:
             continue
         if not isinstance(value, (dict, list)):
             homes = [t for t, spec in TABLES.items() if name in _fields(spec.cls)]
             hint = f" (did you mean [{homes[0]}] {name}?)" if homes else ""
             _fail(path, f"unknown top-level key '{name}': keys belong in a table{hint}")
-        _fail(path, f"unknown table [{name}]" + _suggest(name, list(TABLES), _spell_table))
+        _fail(path, f"unknown table [{name}]"
+              + _suggest(name, [*TABLES, RESOLUTION], _spell_table))
 
 
 def _spell_table(name: str) -> str:
+    if name == RESOLUTION:
+        return f"[{RESOLUTION}.NAME]"
     return f"[[{name}]]" if TABLES[name].array else f"[{name}]"
+
+
+def _parse_resolutions(value: Any, path: Path | None) -> dict[str, dict[str, Any]]:
+    """Check ``[resolution.NAME]`` tables key by key, like ``[simulation]``."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+        _fail(path, f"[{RESOLUTION}] must hold named tables of [simulation] keys: write "
+              f"[{RESOLUTION}.NAME], e.g. [{RESOLUTION}.paper] with particle_radius = 0.0125")
+    fields = _fields(Simulation)
+    for name, table in value.items():
+        label = f"[{RESOLUTION}.{name}]"
+        for key, raw in table.items():
+            if key not in fields:
+                homes = [t for t, spec in TABLES.items() if key in _fields(spec.cls)]
+                hint = (f" (only [simulation] keys can change with the resolution; "
+                        f"'{key}' belongs in [{homes[0]}])" if homes
+                        else _suggest(key, list(fields)))
+                _fail(path, f"{label} unknown key '{key}'" + hint)
+            _parse_value(raw, fields[key], f"{label} {key}", path)
+    return {name: dict(table) for name, table in value.items()}
+
+
+def _pick_resolution(data: dict[str, Any], name: str, path: Path | None) -> dict[str, Any]:
+    resolutions = _parse_resolutions(data.get(RESOLUTION), path)
+    if name in resolutions:
+        return resolutions[name]
+    if not resolutions:
+        _fail(path, f"no resolution {name!r}: the scene has no [{RESOLUTION}.NAME] tables")
+    close = difflib.get_close_matches(name, list(resolutions), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    _fail(path, f"no resolution {name!r}: the scene has no [{RESOLUTION}.{name}] table "
+          f"({hint}available: {', '.join(repr(n) for n in resolutions)})")
 
 
 def _fields(cls: type) -> dict[str, dataclasses.Field]:
@@ -581,9 +711,19 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
     base = path.parent if path is not None else Path.cwd()
     resolved = []
     for i, obstacle in enumerate(obstacles, 1):
+        label = _label("obstacle", i)
+        if obstacle.mesh is not None and obstacle.shape is not None:
+            _fail(path, f"{label} has both mesh = {_show(obstacle.mesh)} and shape = "
+                  f"{_show(obstacle.shape)}: give one of them")
+        if obstacle.shape is not None:
+            resolved.append(obstacle)
+            continue
+        if obstacle.mesh is None:
+            _fail(path, f"{label} needs a mesh file (mesh = \"solid.obj\") or a built-in shape "
+                  f"(shape = one of {', '.join(json.dumps(s) for s in SHAPES)})")
         mesh = (base / obstacle.mesh).resolve()
         if not mesh.is_file():
-            _fail(path, f"{_label('obstacle', i)} mesh {_show(obstacle.mesh)}: file not found "
+            _fail(path, f"{label} mesh {_show(obstacle.mesh)}: file not found "
                   f"(looked for {mesh})")
         resolved.append(dataclasses.replace(obstacle, mesh=str(mesh)))
     return tuple(resolved)

@@ -1,0 +1,852 @@
+"""Boundary particles of solid obstacles: meshes in, one surface layer out.
+
+Nie et al., section 4.1: a solid is represented by a single layer of boundary
+particles sampling its surface (the paper follows its refs. [29, 30], which
+sample through the signed distance field). Simple shapes get an even
+sampling; complex ones come out irregular (Figure 3), and irregular sampling
+is what the mass weights (5)-(6) correct (Figure 4). This module makes both
+kinds on purpose:
+
+- ``"even"``: blue noise at the requested spacing. Dense area-weighted random
+  candidates are thinned to a maximal Poisson-disk set (a parallel greedy
+  independent set over ``cKDTree.query_pairs``), trimmed to the hexagonal
+  packing count A * 2 / (sqrt(3) d^2), then relaxed by a short-range repulsion
+  that moves the samples in their tangent planes and projects them back onto
+  the mesh. Samples whose face normals point apart by more than 120 degrees
+  do not interact, so both faces of a thin plate keep their samples.
+- ``"vertices"``: the mesh vertices, as irregular as the mesh.
+- ``"random"``: random surface points whose density varies smoothly over the
+  surface by a factor of 16 between the densest and the sparsest regions.
+
+``boundary_particles`` caches samplings as ``.npz`` files, ``Inside`` is the
+inside test of the leak metric, and ``boundary_stats`` summarises spacings.
+Everything is vectorised numpy / scipy / trimesh: the only Python loops run
+over obstacles, chunks, or a fixed number of passes.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
+
+import numpy as np
+
+from .atomic import write_atomic
+from .errors import WeirError
+
+if TYPE_CHECKING:
+    import trimesh
+
+#: Bump when a sampler changes, so that cached samplings are not reused.
+CACHE_VERSION = 1
+#: Sampling modes of ``sample_surface``.
+SAMPLING_MODES = ("even", "vertices", "random")
+#: Environment variable naming the cache folder.
+CACHE_ENV = "WEIR_CACHE_DIR"
+#: Cache folder when ``WEIR_CACHE_DIR`` is not set.
+DEFAULT_CACHE_DIR = Path("~/.cache/weir/boundary")
+#: Refuse samplings larger than this (a spacing far too small for the mesh).
+MAX_SAMPLES = 2_000_000
+#: Faces with area <= this times the squared bounding-box diagonal are degenerate.
+DEGENERATE_AREA = 1e-12
+#: Hexagonal packing: particles per unit area at nearest-neighbour distance d is HEX / d^2.
+HEX = 2.0 / math.sqrt(3.0)
+
+# "even": Poisson-disk radius and candidates per radius^2 of the initial
+# thinning (topped up at random when it falls short of the hexagonal count;
+# the relaxation evens it out either way).
+_DISK = 0.7
+_CANDIDATES_PER_DISK = 4.0
+# Repulsion: pairs closer than _REACH * d push apart with (1 - r / (_REACH d))^3;
+# heavy-ball steps of at most _MAX_STEP * d, _RELAX passes.
+_REACH = 1.5
+_GAIN = 1.0
+_MOMENTUM = 0.5
+_MAX_STEP = 0.2
+_RELAX = 60
+# Projection: reference points per d^2 (besides the face centroids), and how
+# many nearest ones name the candidate faces.
+_REFERENCES = 6.0
+_PROJECT_K = 2
+# Samples interact only if their normals' dot product exceeds this (120 degrees).
+_FACING = -0.5
+# "random": density 4**g with g in [-1, 1]; modulation wavelength as a fraction
+# of the bounding-box diagonal.
+_RANDOM_RANGE = 4.0
+_RANDOM_WAVELENGTH = 0.5
+_RANDOM_WAVES = 2
+# Inside test: elements (points x faces) per winding-number chunk.
+_WINDING_CHUNK = 250_000
+
+
+class MeshError(WeirError):
+    """A mesh that cannot be used as an obstacle; the message names the file."""
+
+
+# Loading.
+
+def load_mesh(obstacle: Any, scene_dir: str | os.PathLike) -> "trimesh.Trimesh":
+    """The obstacle's surface in world coordinates (m).
+
+    Parameters
+    ----------
+    obstacle : weir.scene.Obstacle or alike
+        Uses ``mesh`` (a file path, relative to ``scene_dir`` unless absolute)
+        or ``shape`` and ``text`` (a built-in shape), and ``scale``,
+        ``rotation`` (degrees, R = Rz Ry Rx) and ``translation`` (m), applied
+        in that order.
+    scene_dir : path
+        Folder of the scene file.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Duplicate vertices merged, zero-area faces dropped; neither
+        watertightness nor manifoldness is required. A watertight mesh whose
+        faces all point inwards is turned outwards. ``metadata["name"]`` holds
+        the file path or shape name, for messages.
+
+    Raises
+    ------
+    MeshError
+        The file is missing or unreadable, or the mesh is empty, degenerate or
+        has non-finite vertices.
+    """
+    label = _label(obstacle, scene_dir)
+    if getattr(obstacle, "shape", None):
+        raw = _make_shape(obstacle, label)
+    else:
+        raw = _read_mesh(_mesh_path(obstacle, scene_dir), label)
+    vertices, faces = _check_arrays(raw, label)
+    vertices = _transform(vertices, obstacle)
+    if _flips(obstacle):
+        faces = faces[:, ::-1]
+    if not np.isfinite(vertices).all():
+        raise MeshError(f"{label}: the transform makes vertex coordinates non-finite")
+    mesh = _clean(vertices, faces, label)
+    mesh.metadata["name"] = label
+    return mesh
+
+
+def transform_matrix(scale: Sequence[float], rotation: Sequence[float],
+                     translation: Sequence[float]) -> np.ndarray:
+    """The 4x4 matrix T @ Rz @ Ry @ Rx @ S of an obstacle's transform.
+
+    Parameters
+    ----------
+    scale : 3 floats
+        Factors per axis.
+    rotation : 3 floats
+        Euler angles about X, Y, Z in degrees, applied in that order.
+    translation : 3 floats
+        Offset in m.
+    """
+    ax, ay, az = np.radians(np.asarray(rotation, dtype=np.float64))
+    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    matrix = np.eye(4)
+    matrix[:3, :3] = rz @ ry @ rx @ np.diag(np.asarray(scale, dtype=np.float64))
+    matrix[:3, 3] = translation
+    return matrix
+
+
+def _label(obstacle: Any, scene_dir: str | os.PathLike) -> str:
+    if getattr(obstacle, "shape", None):
+        return f"shape {obstacle.shape!r}"
+    return f"mesh file {_mesh_path(obstacle, scene_dir)}"
+
+
+def _mesh_path(obstacle: Any, scene_dir: str | os.PathLike) -> Path:
+    if not getattr(obstacle, "mesh", None):
+        raise MeshError("obstacle has neither a mesh file nor a shape")
+    path = Path(obstacle.mesh).expanduser()
+    return path if path.is_absolute() else Path(scene_dir) / path
+
+
+def _make_shape(obstacle: Any, label: str) -> "trimesh.Trimesh":
+    try:
+        from .shapes import make_shape
+    except ImportError as e:
+        raise MeshError(f"{label}: built-in shapes are not available ({e})") from e
+    try:
+        return make_shape(obstacle.shape, text=getattr(obstacle, "text", None))
+    except WeirError:
+        raise
+    except Exception as e:
+        raise MeshError(f"{label}: cannot be built ({type(e).__name__}: {e})") from e
+
+
+def _read_mesh(path: Path, label: str) -> "trimesh.Trimesh":
+    import trimesh
+
+    if not path.is_file():
+        raise MeshError(f"{label}: not found" if not path.exists() else f"{label}: not a file")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as e:  # trimesh raises anything from ValueError to IndexError
+        reason = str(e) or type(e).__name__
+        raise MeshError(f"{label}: cannot be read as a mesh ({reason})") from e
+    if isinstance(loaded, (list, tuple)):
+        loaded = [g for g in loaded if isinstance(g, trimesh.Trimesh)]
+        loaded = trimesh.util.concatenate(loaded) if loaded else None
+    if not isinstance(loaded, trimesh.Trimesh):
+        kind = type(loaded).__name__ if loaded is not None else "nothing"
+        raise MeshError(f"{label}: holds no triangle mesh (read {kind})")
+    return loaded
+
+
+def _check_arrays(mesh: "trimesh.Trimesh", label: str) -> tuple[np.ndarray, np.ndarray]:
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        raise MeshError(f"{label}: empty, no faces (is it a mesh file?)")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshError(f"{label}: faces refer to missing vertices")
+    if not np.isfinite(vertices).all():
+        raise MeshError(f"{label}: has non-finite vertex coordinates (NaN or infinity)")
+    return vertices, faces
+
+
+def _transform(vertices: np.ndarray, obstacle: Any) -> np.ndarray:
+    matrix = transform_matrix(getattr(obstacle, "scale", (1.0, 1.0, 1.0)),
+                              getattr(obstacle, "rotation", (0.0, 0.0, 0.0)),
+                              getattr(obstacle, "translation", (0.0, 0.0, 0.0)))
+    return vertices @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def _flips(obstacle: Any) -> bool:
+    """A mirroring scale turns faces inside out; their order is reversed to compensate."""
+    return bool(np.prod(getattr(obstacle, "scale", (1.0, 1.0, 1.0))) < 0)
+
+
+def _clean(vertices: np.ndarray, faces: np.ndarray, label: str) -> "trimesh.Trimesh":
+    """Merge duplicate vertices, drop zero-area faces; refuse a mesh without area."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=True)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices[np.unique(mesh.faces)], axis=0)))
+    area = mesh.area_faces
+    keep = area > DEGENERATE_AREA * diagonal ** 2
+    if diagonal == 0.0 or not keep.any():
+        raise MeshError(f"{label}: degenerate, its faces have no area "
+                        f"(total {float(area.sum()):.3g} m^2)")
+    if not keep.all():
+        mesh.update_faces(keep)
+        mesh.remove_unreferenced_vertices()
+    if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+# Sampling.
+
+def sample_surface(mesh: "trimesh.Trimesh", spacing: float, mode: str,
+                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A single layer of boundary particles on the mesh surface.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (any triangle soup with area).
+    spacing : float
+        Target nearest-neighbour distance d in m ("even"); "random" makes
+        about area / d^2 samples; "vertices" ignores it.
+    mode : str
+        "even", "vertices" or "random" (see the module docstring).
+    seed : int
+        Seed of the random generator ("even" and "random").
+
+    Returns
+    -------
+    points : (n, 3) float64 array, m
+        On the surface.
+    normals : (n, 3) float64 array
+        Unit normals: the normal of the face each point lies on (vertex
+        normals for "vertices"); outward for a consistently oriented mesh.
+
+    Raises
+    ------
+    ValueError
+        For an unknown mode or a spacing that is not a positive number.
+    MeshError
+        When the sampling would exceed ``MAX_SAMPLES`` particles.
+    """
+    if mode not in SAMPLING_MODES:
+        raise ValueError(f"unknown sampling mode {mode!r} (valid: {', '.join(SAMPLING_MODES)})")
+    if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing must be a positive number, got {spacing!r}")
+    if mode == "vertices":
+        return _vertex_samples(mesh)
+    count = HEX * float(mesh.area) / spacing ** 2
+    if count > MAX_SAMPLES:
+        raise MeshError(f"the surface ({float(mesh.area):.3g} m^2) would need about "
+                        f"{count:,.0f} boundary particles at spacing {spacing:g} m "
+                        f"(limit {MAX_SAMPLES:,}); increase the spacing")
+    rng = np.random.default_rng(seed)
+    if mode == "even":
+        return _even_samples(mesh, spacing, rng)
+    return _random_samples(mesh, spacing, rng)
+
+
+def _surface_points(mesh: "trimesh.Trimesh", count: int,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` uniform random points on the surface and the faces they lie on."""
+    cumulative = np.cumsum(mesh.area_faces)
+    faces = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
+    faces = np.minimum(faces, len(cumulative) - 1)
+    root_u, v = np.sqrt(rng.random(count)), rng.random(count)
+    weights = np.stack([1.0 - root_u, root_u * (1.0 - v), root_u * v], axis=1)
+    points = np.einsum("ij,ijk->ik", weights, mesh.triangles[faces])
+    return points, faces
+
+
+def _facing_pairs(points: np.ndarray, normals: np.ndarray, radius: float) -> np.ndarray:
+    """(m, 2) index pairs closer than ``radius`` whose normals are less than 120 degrees apart."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    facing = np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]) > _FACING
+    return pairs[facing]
+
+
+def _independent_set(count: int, pairs: np.ndarray, priority: np.ndarray) -> np.ndarray:
+    """Greedy maximal independent set of a graph, in rounds (Luby's scheme).
+
+    A node joins when it has the lowest priority among its undecided
+    neighbours; its neighbours then drop out. With distinct priorities this
+    is the set the sequential greedy pass in priority order would pick.
+
+    Returns the sorted indices of the chosen nodes.
+    """
+    low_first = priority[pairs[:, 0]] > priority[pairs[:, 1]]
+    pairs = np.where(low_first[:, None], pairs[:, ::-1], pairs)  # (lower, higher) priority
+    state = np.zeros(count, dtype=np.int8)  # 0 undecided, 1 chosen, -1 dropped
+    while (undecided := state == 0).any():
+        pairs = pairs[undecided[pairs[:, 0]] & undecided[pairs[:, 1]]]
+        blocked = np.zeros(count, dtype=bool)
+        blocked[pairs[:, 1]] = True
+        chosen = undecided & ~blocked
+        state[chosen] = 1
+        state[pairs[chosen[pairs[:, 0]], 1]] = -1
+    return np.flatnonzero(state == 1)
+
+
+class _Projector:
+    """Closest points on the mesh for samples that moved a little.
+
+    The candidate faces of a sample are its current face, that face's edge
+    neighbours, and the faces of its ``_PROJECT_K`` nearest reference points
+    (surface points plus every face centroid); faces turned more than 120
+    degrees from the sample's current face are left out, so a sample stays on
+    its side of a thin part. The exact closest point on each candidate
+    triangle is computed and the nearest kept, so results always lie on the
+    surface.
+    """
+
+    def __init__(self, mesh: "trimesh.Trimesh", points: np.ndarray, faces: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.triangles = mesh.triangles
+        self.face_normals = mesh.face_normals
+        self.ref_faces = np.concatenate([faces, np.arange(len(mesh.faces))])
+        self.tree = cKDTree(np.concatenate([points, mesh.triangles_center]))
+        self.k = min(_PROJECT_K, len(self.ref_faces))
+        self.neighbours = _edge_neighbours(len(mesh.faces), mesh.face_adjacency)
+
+    def __call__(self, points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project ``points`` (n, 3) that were on ``faces`` (n,); returns points and faces."""
+        from trimesh.triangles import closest_point
+
+        n = len(points)
+        _, near = self.tree.query(points, k=self.k)
+        candidates = np.concatenate([faces[:, None], self.neighbours[faces],
+                                     self.ref_faces[near.reshape(n, self.k)]], axis=1)
+        m = candidates.shape[1]
+        closest = closest_point(self.triangles[candidates.ravel()], np.repeat(points, m, axis=0))
+        closest = closest.reshape(n, m, 3)
+        gap = np.einsum("pkj,pkj->pk", closest - points[:, None], closest - points[:, None])
+        facing = np.einsum("pkj,pj->pk", self.face_normals[candidates],
+                           self.face_normals[faces]) > _FACING
+        best = np.argmin(np.where(facing, gap, np.inf), axis=1)
+        rows = np.arange(n)
+        return closest[rows, best], candidates[rows, best]
+
+
+def _edge_neighbours(count: int, adjacency: np.ndarray, width: int = 3) -> np.ndarray:
+    """(count, width) table of faces sharing an edge with each face, padded with the face itself."""
+    table = np.repeat(np.arange(count)[:, None], width, axis=1)
+    pairs = np.concatenate([adjacency, adjacency[:, ::-1]]).reshape(-1, 2)
+    pairs = pairs[np.argsort(pairs[:, 0], kind="stable")]
+    start = np.searchsorted(pairs[:, 0], pairs[:, 0], side="left")
+    slot = np.arange(len(pairs)) - start
+    keep = slot < width  # a non-manifold edge may give more: the first ones do
+    table[pairs[keep, 0], slot[keep]] = pairs[keep, 1]
+    return table
+
+
+def _even_samples(mesh: "trimesh.Trimesh", spacing: float,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    face_normals = mesh.face_normals
+    area = float(mesh.area)
+    disk = _DISK * spacing
+    candidates = max(int(math.ceil(_CANDIDATES_PER_DISK * area / disk ** 2)), 16)
+    points, faces = _surface_points(mesh, candidates, rng)
+    pairs = _facing_pairs(points, face_normals[faces], disk)
+    chosen = _independent_set(len(points), pairs, rng.permutation(len(points)))
+    target = max(int(round(HEX * area / spacing ** 2)), 1)
+    if len(chosen) > target:
+        chosen = rng.choice(chosen, target, replace=False)
+    elif len(chosen) < target:  # too few candidates survived: relaxing spreads extras out
+        spare = np.setdiff1d(np.arange(len(points)), chosen)
+        chosen = np.concatenate([chosen, rng.choice(spare, target - len(chosen), replace=False)])
+    references = int(math.ceil(_REFERENCES * area / spacing ** 2))
+    project = _Projector(mesh, points[:references], faces[:references])
+    x, x_faces = _relax(points[chosen], faces[chosen], face_normals, spacing, project)
+    return np.ascontiguousarray(x), np.ascontiguousarray(face_normals[x_faces])
+
+
+def _relax(x: np.ndarray, x_faces: np.ndarray, face_normals: np.ndarray, spacing: float,
+           project: _Projector) -> tuple[np.ndarray, np.ndarray]:
+    """Short-range repulsion in the tangent planes, projected back onto the mesh.
+
+    Samples pushed over a convex edge stop on it, so sharp edges end up
+    carrying a row of samples: in straight-line distance, which is what the
+    SPH kernels see, that is the even sampling there.
+    """
+    reach = _REACH * spacing
+    velocity = np.zeros_like(x)
+    n = len(x)
+    for _ in range(_RELAX):
+        normals = face_normals[x_faces]
+        pairs = _facing_pairs(x, normals, reach)
+        offset = x[pairs[:, 0]] - x[pairs[:, 1]]
+        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-9 * spacing)
+        push = offset * ((1.0 - distance / reach) ** 3 / distance)[:, None]
+        force = np.stack([np.bincount(pairs[:, 0], push[:, c], n)
+                          - np.bincount(pairs[:, 1], push[:, c], n) for c in range(3)], axis=1)
+        velocity = _MOMENTUM * velocity + _GAIN * spacing * force
+        velocity -= np.einsum("ij,ij->i", velocity, normals)[:, None] * normals
+        length = np.linalg.norm(velocity, axis=1)
+        velocity *= np.minimum(1.0, _MAX_STEP * spacing / np.maximum(length, 1e-300))[:, None]
+        x, x_faces = project(x + velocity, x_faces)
+    return x, x_faces
+
+
+def _vertex_samples(mesh: "trimesh.Trimesh") -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=True)
+    merged.remove_unreferenced_vertices()
+    normals = np.array(merged.vertex_normals, dtype=np.float64)
+    # Faces around a vertex can cancel (the rim of a zero-thickness sheet):
+    # use the normal of one adjacent face there.
+    flat = np.linalg.norm(normals, axis=1) < 0.5
+    if flat.any():
+        first_face = merged.vertex_faces[flat, 0]
+        normals[flat] = merged.face_normals[first_face]
+    return np.array(merged.vertices, dtype=np.float64), normals
+
+
+def _random_samples(mesh: "trimesh.Trimesh", spacing: float,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Rejection sampling of density 4**g(x): g a smooth field normalised to [-1, 1]."""
+    target = max(int(round(float(mesh.area) / spacing ** 2)), 1)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.bounds, axis=0)))
+    directions = rng.normal(size=(_RANDOM_WAVES, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    wave_number = 2.0 * math.pi / (_RANDOM_WAVELENGTH * diagonal)
+    phases = rng.uniform(0.0, 2.0 * math.pi, _RANDOM_WAVES)
+
+    def field(p: np.ndarray) -> np.ndarray:
+        return np.cos(wave_number * p @ directions.T + phases).sum(axis=1)
+
+    probe, _ = _surface_points(mesh, max(4 * target, 4096), rng)
+    probe_field = field(probe)
+    low, high = probe_field.min(), probe_field.max()
+    points, faces = [], []
+    kept = 0
+    for _ in range(64):  # each pass accepts about a third of 4 * target
+        p, f = _surface_points(mesh, 4 * target, rng)
+        g = np.clip(2.0 * (field(p) - low) / max(high - low, 1e-300) - 1.0, -1.0, 1.0)
+        accept = rng.random(len(p)) < _RANDOM_RANGE ** (g - 1.0)
+        points.append(p[accept])
+        faces.append(f[accept])
+        kept += int(accept.sum())
+        if kept >= target:
+            break
+    points = np.concatenate(points)[:target]
+    faces = np.concatenate(faces)[:target]
+    return np.ascontiguousarray(points), np.ascontiguousarray(mesh.face_normals[faces])
+
+
+# All obstacles, with the cache.
+
+def cache_dir() -> Path:
+    """The sampling cache folder: ``$WEIR_CACHE_DIR`` or ``~/.cache/weir/boundary``."""
+    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE_DIR).expanduser()
+
+
+def boundary_particles(obstacles: Iterable[Any], scene_dir: str | os.PathLike,
+                       spacing_default: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary particles of all obstacles, concatenated in order.
+
+    Each obstacle is sampled at its own ``spacing`` if > 0, else at
+    ``spacing_default``. Samplings are cached in ``cache_dir()`` under a
+    sha256 of the mesh file bytes (or shape name and text), transform,
+    spacing, mode, seed and ``CACHE_VERSION``; a cached file is reused
+    without reading the mesh, and a corrupt one is sampled again and
+    replaced.
+
+    Parameters
+    ----------
+    obstacles : iterable of weir.scene.Obstacle or alike
+    scene_dir : path
+        Folder that relative mesh paths start from.
+    spacing_default : float
+        Spacing in m for obstacles without their own.
+
+    Returns
+    -------
+    points : (n, 3) float64 array, m
+    normals : (n, 3) float64 array, unit
+    """
+    all_points, all_normals = [np.empty((0, 3))], [np.empty((0, 3))]
+    for obstacle in obstacles:
+        own = getattr(obstacle, "spacing", 0.0) or 0.0
+        spacing = float(own if own > 0 else spacing_default)
+        points, normals = _cached_sampling(obstacle, Path(scene_dir), spacing)
+        all_points.append(points)
+        all_normals.append(normals)
+    return np.concatenate(all_points), np.concatenate(all_normals)
+
+
+def cache_key(obstacle: Any, scene_dir: str | os.PathLike, spacing: float) -> str:
+    """The sha256 (hex) naming an obstacle's cached sampling."""
+    if getattr(obstacle, "shape", None):
+        shapes_py = Path(__file__).with_name("shapes.py")
+        source = {"shape": obstacle.shape, "text": getattr(obstacle, "text", None),
+                  # a change to the shape code must not reuse old samplings
+                  "code": _sha256_file(shapes_py, "") if shapes_py.is_file() else None}
+    else:
+        path = _mesh_path(obstacle, scene_dir)
+        source = {"mesh_sha256": _sha256_file(path, _label(obstacle, scene_dir))}
+    fields = {
+        "version": CACHE_VERSION,
+        "source": source,
+        "scale": [float(v) for v in getattr(obstacle, "scale", (1.0, 1.0, 1.0))],
+        "rotation": [float(v) for v in getattr(obstacle, "rotation", (0.0, 0.0, 0.0))],
+        "translation": [float(v) for v in getattr(obstacle, "translation", (0.0, 0.0, 0.0))],
+        "spacing": float(spacing),
+        "mode": getattr(obstacle, "sampling", "even"),
+        "seed": int(getattr(obstacle, "seed", 0)),
+    }
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+
+
+def _sha256_file(path: Path, label: str) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except FileNotFoundError:
+        raise MeshError(f"{label}: not found") from None
+    except OSError as e:
+        raise MeshError(f"{label}: cannot be read ({e.strerror or e})") from e
+
+
+def _cached_sampling(obstacle: Any, scene_dir: Path,
+                     spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    key = cache_key(obstacle, scene_dir, spacing)
+    path = cache_dir() / f"{key}.npz"
+    cached = _read_cache(path, key)
+    if cached is not None:
+        return cached
+    mesh = load_mesh(obstacle, scene_dir)
+    try:
+        points, normals = sample_surface(mesh, spacing, getattr(obstacle, "sampling", "even"),
+                                         int(getattr(obstacle, "seed", 0)))
+    except MeshError as e:
+        raise MeshError(f"{mesh.metadata['name']}: {e}") from e
+    _write_cache(path, key, points, normals)
+    return points, normals
+
+
+def _read_cache(path: Path, key: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The cached (points, normals), or None if missing, corrupt or for another key."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            points, normals, stored = data["points"], data["normals"], str(data["key"])
+    except Exception:  # missing, truncated, not a zip, wrong members: sample again
+        return None
+    ok = (stored == key and points.dtype == np.float64 and normals.dtype == np.float64
+          and points.ndim == 2 and points.shape[1:] == (3,) and normals.shape == points.shape
+          and np.isfinite(points).all() and np.isfinite(normals).all())
+    return (points, normals) if ok else None
+
+
+def _write_cache(path: Path, key: str, points: np.ndarray, normals: np.ndarray) -> None:
+    buffer = io.BytesIO()
+    np.savez(buffer, points=points, normals=normals, key=np.array(key))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, buffer.getvalue())
+    except OSError as e:
+        warnings.warn(f"cannot write the boundary sampling cache {path}: {e}", stacklevel=3)
+
+
+# Inside test for the leak metric.
+
+class Inside:
+    """Inside test of the union of solids, for counting leaked fluid particles.
+
+    Watertight meshes use ray parity (``RayParity``: a vertical ray crosses a
+    closed surface an odd number of times from inside). Other meshes fall
+    back to the generalised winding number |w| > 1/2 (Jacobson et al. 2013),
+    computed over all faces in chunks, with a warning naming the mesh. Points
+    outside a mesh's bounding box are never tested against it.
+
+    trimesh's own ``Trimesh.contains`` is not used: without embree, each of
+    its rays gathers every triangle in the ray's bounding box, which took
+    6.7 s and 2.9 GB for 1000 points on a 30K-face mesh (and failed for 10K).
+
+    Parameters
+    ----------
+    meshes : sequence of trimesh.Trimesh
+        In world coordinates (as ``load_mesh`` returns them).
+    names : sequence of str, optional
+        For the warning; default ``mesh.metadata["name"]`` or "mesh i".
+    """
+
+    def __init__(self, meshes: Sequence["trimesh.Trimesh"], names: Sequence[str] | None = None):
+        self.meshes = list(meshes)
+        if names is None:
+            names = [m.metadata.get("name", f"mesh {i}") for i, m in enumerate(self.meshes, 1)]
+        self.names = list(names)
+        self.bounds = [np.asarray(m.bounds, dtype=np.float64) for m in self.meshes]
+        self.tests = []
+        for mesh, name in zip(self.meshes, self.names):
+            if mesh.is_watertight:
+                self.tests.append(RayParity(mesh).contains)
+            else:
+                warnings.warn(f"{name} is not watertight: the inside test of the leak metric "
+                              "uses the generalised winding number (slower)", stacklevel=2)
+                self.tests.append(lambda p, mesh=mesh: np.abs(winding_number(mesh, p)) > 0.5)
+
+    @classmethod
+    def from_obstacles(cls, obstacles: Iterable[Any], scene_dir: str | os.PathLike) -> "Inside":
+        """The inside test of obstacles, loaded with ``load_mesh``."""
+        return cls([load_mesh(o, scene_dir) for o in obstacles])
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point is inside any of the solids.
+
+        Parameters
+        ----------
+        points : (n, 3) float array, m
+
+        Returns
+        -------
+        (n,) bool array
+        """
+        points = _points_array(points)
+        inside = np.zeros(len(points), dtype=bool)
+        for test, bounds in zip(self.tests, self.bounds):
+            candidate = np.flatnonzero(~inside & np.all((points >= bounds[0])
+                                                        & (points <= bounds[1]), axis=1))
+            if len(candidate):
+                inside[candidate] = test(points[candidate])
+        return inside
+
+
+def _points_array(points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {points.shape}")
+    return points
+
+
+class RayParity:
+    """Inside test of a watertight mesh by counting ray crossings.
+
+    Rays go "up" along the z axis of a fixed, slightly tilted frame (so that
+    the rays of lattice-aligned points do not graze the edges of axis-aligned
+    meshes). The triangles are binned by their projected bounding boxes into
+    a uniform 2D grid, so that each ray tests only the triangles of its cell.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Watertight (any orientation).
+    """
+
+    #: The tilted frame: rows are its axes in world coordinates.
+    FRAME = transform_matrix((1.0, 1.0, 1.0), (0.73, -1.31, 0.37), (0.0, 0.0, 0.0))[:3, :3].T
+    #: Bounds on the grid: cells per projected triangle, triangle-cell entries.
+    CELLS_PER_TRIANGLE = 2.0
+    MAX_ENTRIES = 20_000_000
+    #: Point-triangle pairs per chunk of ``contains``.
+    CHUNK = 2_000_000
+
+    def __init__(self, mesh: "trimesh.Trimesh"):
+        tri = np.asarray(mesh.triangles, dtype=np.float64) @ self.FRAME.T
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        normal = np.cross(b - a, c - a)
+        keep = np.abs(normal[:, 2]) > 1e-14 * np.einsum("ij,ij->i", normal, normal) ** 0.5
+        self.a, self.b, self.c = a[keep, :2], b[keep, :2], c[keep, :2]
+        # plane z(x, y) = z0 - (nx (x - ax) + ny (y - ay)) / nz
+        self.plane = np.column_stack([a[keep], normal[keep]])
+        lo = np.minimum(np.minimum(self.a, self.b), self.c)
+        hi = np.maximum(np.maximum(self.a, self.b), self.c)
+        self.origin = lo.min(axis=0) if len(lo) else np.zeros(2)
+        extent = np.maximum((hi.max(axis=0) if len(hi) else np.ones(2)) - self.origin, 1e-300)
+        cells = max(self.CELLS_PER_TRIANGLE * len(lo), 1.0)
+        while True:  # coarsen until the triangle-cell table fits
+            self.cell = float(np.sqrt(extent[0] * extent[1] / cells)) or float(extent.max())
+            self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
+            triangle, row, first, last = self._rows(lo, hi, 1e-9 * float(extent.max()))
+            count = last - first + 1
+            if count.sum() <= self.MAX_ENTRIES or cells <= 1:
+                break
+            cells /= 4.0
+        entry = np.repeat(np.arange(len(count)), count)
+        ix = first[entry] + np.arange(len(entry)) - np.repeat(np.cumsum(count) - count, count)
+        flat = ix * self.shape[1] + row[entry]
+        order = np.argsort(flat, kind="stable")
+        self.triangles = triangle[entry][order]
+        self.start = np.searchsorted(flat[order], np.arange(self.shape[0] * self.shape[1] + 1))
+
+    def _rows(self, lo: np.ndarray, hi: np.ndarray, pad: float):
+        """Rasterise the projected triangles row by row of the grid.
+
+        Returns, per (triangle, row) it overlaps: the triangle, the row, and
+        the first and last cell columns of the triangle within that row's
+        strip (from its vertices in the strip and its edges' crossings of the
+        strip's lines).
+        """
+        row0 = self._cell_index(lo)[:, 1]
+        rows = self._cell_index(hi)[:, 1] - row0 + 1
+        triangle = np.repeat(np.arange(len(lo)), rows)
+        row = row0[triangle] + np.arange(len(triangle)) - np.repeat(np.cumsum(rows) - rows, rows)
+        y0 = np.maximum(self.origin[1] + row * self.cell, lo[triangle, 1])
+        y1 = np.minimum(self.origin[1] + (row + 1) * self.cell, hi[triangle, 1])
+        corners = np.stack([self.a[triangle], self.b[triangle], self.c[triangle]], axis=1)
+        xs, valid = [], []
+        for k in range(3):
+            u, v = corners[:, k], corners[:, (k + 1) % 3]
+            xs.append(u[:, 0])
+            valid.append((u[:, 1] >= y0) & (u[:, 1] <= y1))
+            dy = v[:, 1] - u[:, 1]
+            for y in (y0, y1):
+                t = (y - u[:, 1]) / np.where(dy == 0, 1.0, dy)
+                xs.append(u[:, 0] + t * (v[:, 0] - u[:, 0]))
+                valid.append((dy != 0) & (t >= 0) & (t <= 1))
+        xs, valid = np.stack(xs, axis=1), np.stack(valid, axis=1)
+        x_lo = np.where(valid, xs, np.inf).min(axis=1) - pad
+        x_hi = np.where(valid, xs, -np.inf).max(axis=1) + pad
+        x_lo = np.where(np.isfinite(x_lo), x_lo, lo[triangle, 0])  # no crossing found: bbox
+        x_hi = np.where(np.isfinite(x_hi), x_hi, hi[triangle, 0])
+        first = self._cell_index(np.column_stack([x_lo, y0]))[:, 0]
+        last = self._cell_index(np.column_stack([x_hi, y0]))[:, 0]
+        return triangle, row, first, last
+
+    def _cell_index(self, xy: np.ndarray) -> np.ndarray:
+        index = np.floor((xy - self.origin) / self.cell).astype(np.int64)
+        return np.clip(index, 0, self.shape - 1)
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether each of the (n, 3) points is inside the mesh."""
+        p = _points_array(points) @ self.FRAME.T
+        n = len(p)
+        crossings = np.zeros(n, dtype=np.int64)
+        cell = self._cell_index(p[:, :2])
+        flat = cell[:, 0] * self.shape[1] + cell[:, 1]
+        outside = np.any((p[:, :2] < self.origin) | (p[:, :2] > self.origin + self.shape * self.cell),
+                         axis=1)
+        begin, length = self.start[flat], np.where(outside, 0, self.start[flat + 1] - self.start[flat])
+        total = np.cumsum(length)
+        edges = np.searchsorted(total, np.arange(self.CHUNK, total[-1] if n else 0, self.CHUNK))
+        for lo, hi in zip(np.r_[0, edges], np.r_[edges, n]):
+            crossings[lo:hi] = self._crossings(p[lo:hi], begin[lo:hi], length[lo:hi])
+        return crossings % 2 == 1
+
+    def _crossings(self, p: np.ndarray, begin: np.ndarray, length: np.ndarray) -> np.ndarray:
+        point = np.repeat(np.arange(len(p)), length)
+        offset = np.arange(len(point)) - np.repeat(np.cumsum(length) - length, length)
+        tri = self.triangles[np.repeat(begin, length) + offset]
+        q = p[point, :2]
+        a, b, c = self.a[tri], self.b[tri], self.c[tri]
+
+        def side(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return (v[:, 0] - u[:, 0]) * (q[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (q[:, 0] - u[:, 0])
+
+        s0, s1, s2 = side(a, b), side(b, c), side(c, a)
+        within = ((s0 >= 0) & (s1 >= 0) & (s2 >= 0)) | ((s0 <= 0) & (s1 <= 0) & (s2 <= 0))
+        origin, normal = self.plane[tri, :3], self.plane[tri, 3:]
+        z = origin[:, 2] - (normal[:, 0] * (q[:, 0] - origin[:, 0])
+                            + normal[:, 1] * (q[:, 1] - origin[:, 1])) / normal[:, 2]
+        hit = within & (z > p[point, 2])
+        return np.bincount(point[hit], minlength=len(p))
+
+
+def winding_number(mesh: "trimesh.Trimesh", points: np.ndarray) -> np.ndarray:
+    """Generalised winding number of a triangle mesh at points.
+
+    The sum over faces of the signed solid angle (Van Oosterom & Strackee
+    1983) divided by 4 pi: 1 inside and 0 outside a closed outward mesh, and
+    a smooth, still useful value for meshes with holes.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    points : (n, 3) float array
+
+    Returns
+    -------
+    (n,) float array
+    """
+    points = np.asarray(points, dtype=np.float64)
+    triangles = np.asarray(mesh.triangles, dtype=np.float64)
+    chunk = max(1, _WINDING_CHUNK // max(len(triangles), 1))
+    out = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        p = points[start:start + chunk, None, :]
+        a, b, c = (triangles[None, :, i, :] - p for i in range(3))  # (chunk, faces, 3)
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        dots = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
+                + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        out[start:start + chunk] = np.arctan2(det, dots).sum(axis=1) / (2.0 * math.pi)
+    return out
+
+
+# Statistics.
+
+def boundary_stats(points: np.ndarray) -> dict[str, float | int | None]:
+    """Count and nearest-neighbour distances of boundary particles.
+
+    Parameters
+    ----------
+    points : (n, 3) float array, m
+
+    Returns
+    -------
+    dict
+        ``count``; ``nn_mean``, ``nn_min``, ``nn_max`` in m (None for fewer
+        than two points).
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    stats: dict[str, float | int | None] = {"count": len(points), "nn_mean": None,
+                                            "nn_min": None, "nn_max": None}
+    if len(points) >= 2:
+        distance, _ = cKDTree(points).query(points, k=2)
+        nearest = distance[:, 1]
+        stats.update(nn_mean=float(nearest.mean()), nn_min=float(nearest.min()),
+                     nn_max=float(nearest.max()))
+    return stats

@@ -1,0 +1,697 @@
+"""``weir compare``: one scene, both boundary methods, a Markdown report.
+
+The scene is baked with the paper's method (``method = "nie"``, Nie et al.)
+and with the baseline (``method = "ihmsen"``, Ihmsen et al. 2010), once per
+obstacle sampling (every obstacle's ``sampling`` replaced), into
+``DIR/<method>-<sampling>/``. The per-frame statistics come back from each
+bake's ``manifest.json``, so a bake that blew up still contributes the frames
+it finished. ``DIR/report.md`` then shows the paper's evidence for this scene:
+
+- the analogue of the paper's Table 1 (seconds per time step of both methods,
+  their ratio, PCISPH iterations), with the leaks and the near-boundary
+  density error as extra columns, one row per sampling;
+- ``time_per_step.png`` and ``leaks.png``, per frame;
+- ``kinetic_energy.png`` and ``flying.png``: whether the liquid comes to rest
+  after hitting the obstacles, or particles keep flying (Figure 7);
+- ``boundary_density_error.png``: density error next to the solids under even
+  and irregular sampling (Figure 4).
+
+A scene without obstacles is baked once per method (sampling "none").
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import json
+import math
+import os
+import shlex
+import sys
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import __version__
+from .atomic import write_atomic
+from .bake import MANIFEST_NAME, bake
+from .errors import SimulationError, WeirError
+from .scene import Scene
+
+#: Bake order; the report's columns follow the paper's Table 1 (baseline first).
+METHODS = ("nie", "ihmsen")
+TABLE_METHODS = ("ihmsen", "nie")
+METHOD_NAMES = {"nie": "Nie et al. (paper)", "ihmsen": "Ihmsen et al. 2010 (baseline)"}
+DEFAULT_SAMPLINGS = ("even", "random")
+#: The sampling label of a scene without obstacles.
+NO_OBSTACLES = "none"
+REPORT_NAME = "report.md"
+PLOTS = ("time_per_step.png", "leaks.png", "kinetic_energy.png", "flying.png",
+         "boundary_density_error.png")
+_COLORS = {"nie": "tab:blue", "ihmsen": "tab:red"}
+_STYLES = {"even": "-", "random": "--", "vertices": ":", NO_OBSTACLES: "-"}
+_DPI = 110
+
+
+@dataclass(frozen=True)
+class Run:
+    """One bake of the comparison.
+
+    Attributes
+    ----------
+    method, sampling : str
+    folder : Path
+        ``DIR/<method>-<sampling>``.
+    status : str
+        "complete", "interrupted", "failed" or "not run" (after an interruption).
+    message : str
+        The bake's last message (the error of a failed bake).
+    manifest : dict
+        The bake's ``manifest.json`` ({} if it wrote none).
+    """
+
+    method: str
+    sampling: str
+    folder: Path
+    status: str
+    message: str
+    manifest: dict[str, Any]
+
+    @property
+    def name(self) -> str:
+        return self.folder.name
+
+    @property
+    def stats(self) -> list[dict[str, Any]]:
+        """The per-frame statistics (``FrameStats.to_json`` dicts) in frame order."""
+        return list(self.manifest.get("frame_stats") or [])
+
+    def series(self, key: str) -> np.ndarray:
+        """(frames,) float64 array of one statistic; None (non-finite) becomes NaN."""
+        return np.array([_number(s.get(key)) for s in self.stats], dtype=np.float64)
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.series("frame")
+
+    @property
+    def seconds_per_step(self) -> np.ndarray:
+        """(frames,) wall time per solver step in s."""
+        return self.series("wall_time") / self.series("steps")
+
+    @property
+    def phase_seconds_per_step(self) -> np.ndarray:
+        """(frames,) summed solver phase times per step in s (no per-frame metrics)."""
+        phases = [sum(_number(v) for v in (s.get("times") or {}).values()) for s in self.stats]
+        return np.asarray(phases, dtype=np.float64) / self.series("steps")
+
+    @property
+    def particles(self) -> int | None:
+        return self.manifest.get("particles")
+
+    @property
+    def boundary_particles(self) -> int | None:
+        """The boundary particle count, if the manifest records it."""
+        m = self.manifest
+        for value in (m.get("boundary_particles"),
+                      (m.get("boundary") or {}).get("particles")
+                      if isinstance(m.get("boundary"), dict) else None):
+            if isinstance(value, int) and not isinstance(value, bool):
+                return value
+        return None
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What ``run_comparison`` made: the report and the bakes behind it."""
+
+    report: Path
+    runs: tuple[Run, ...]
+
+    @property
+    def interrupted(self) -> bool:
+        return any(r.status in ("interrupted", "not run") for r in self.runs)
+
+    @property
+    def failed(self) -> tuple[Run, ...]:
+        return tuple(r for r in self.runs if r.status == "failed")
+
+
+def compare(scene: Scene, out_dir: str | Path, frames: int | None = None,
+            threads: int | None = None, progress: bool = True,
+            samplings: Sequence[str] = DEFAULT_SAMPLINGS) -> Path:
+    """Bake ``scene`` with both boundary methods under each sampling; write the report.
+
+    Parameters
+    ----------
+    scene : Scene
+    out_dir : str or Path
+        Created if missing; gets ``report.md``, the PNG plots and one folder
+        per bake, ``<method>-<sampling>``.
+    frames, threads : int, optional
+        Override ``[simulation] frames`` and ``threads``.
+    progress : bool
+        Print a line per bake on stderr, and the bakes' own progress.
+    samplings : sequence of str
+        Obstacle samplings ("even", "vertices", "random"), each replacing the
+        sampling of every obstacle. Ignored for a scene without obstacles.
+
+    Returns
+    -------
+    Path
+        ``out_dir / "report.md"``. A bake that blew up is reported as failed
+        with the frames it finished; after Ctrl-C the report covers the bakes
+        done so far.
+
+    Raises
+    ------
+    SceneError, WeirError
+        For bad overrides or samplings, a scene too large for memory, or an
+        output folder that cannot be written.
+    """
+    return run_comparison(scene, out_dir, frames, threads, progress, samplings).report
+
+
+def run_comparison(scene: Scene, out_dir: str | Path, frames: int | None = None,
+                   threads: int | None = None, progress: bool = True,
+                   samplings: Sequence[str] = DEFAULT_SAMPLINGS) -> Comparison:
+    """``compare``, returning the bakes' outcomes too (the command line needs them)."""
+    out = _prepare(Path(out_dir))
+    samplings = _samplings(scene, samplings)
+    variants = [(m, s, _variant(scene, m, s, frames, threads))
+                for s in samplings for m in METHODS]
+    runs: list[Run] = []
+    stop = False
+    for i, (method, sampling, variant) in enumerate(variants, 1):
+        folder = out / f"{method}-{sampling}"
+        if stop:
+            runs.append(Run(method, sampling, folder, "not run", "interrupted before", {}))
+            continue
+        tag = f"weir: compare [{i}/{len(variants)}] {folder.name}"
+        _say(progress, f"{tag}: baking with method = {json.dumps(method)}"
+             + (f", sampling = {json.dumps(sampling)}" if sampling != NO_OBSTACLES else ""))
+        run = _bake_one(variant, method, sampling, folder, progress)
+        runs.append(run)
+        _say(progress, f"{tag}: {_summary(run)}")
+        stop = run.status == "interrupted"
+    first = variants[0][2]
+    report = out / REPORT_NAME
+    _write_plots(out, runs, first)
+    _write_atomic(report, _report(first, runs, samplings, out, frames, threads))
+    return Comparison(report, tuple(runs))
+
+
+# The bakes.
+
+def _prepare(out: Path) -> Path:
+    if out.exists() and not out.is_dir():
+        raise WeirError(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise WeirError(f"cannot create the output folder {out}: {e.strerror}") from e
+    return out
+
+
+def _samplings(scene: Scene, samplings: Sequence[str]) -> tuple[str, ...]:
+    if isinstance(samplings, str):
+        samplings = (samplings,)
+    from .boundary import SAMPLING_MODES
+
+    chosen = tuple(dict.fromkeys(samplings))
+    bad = [s for s in chosen if s not in SAMPLING_MODES]
+    if bad or not chosen:
+        raise WeirError((f"unknown sampling {bad[0]!r}" if bad else "no sampling given")
+                        + f"; the samplings are {', '.join(SAMPLING_MODES)}")
+    return chosen if scene.obstacles else (NO_OBSTACLES,)
+
+
+def _variant(scene: Scene, method: str, sampling: str, frames: int | None,
+             threads: int | None) -> Scene:
+    """``scene`` with the method, every obstacle's sampling, frames and threads replaced."""
+    if sampling != NO_OBSTACLES:
+        obstacles = tuple(dataclasses.replace(o, sampling=sampling) for o in scene.obstacles)
+        scene = dataclasses.replace(scene, obstacles=obstacles)
+    simulation: dict[str, Any] = {"method": method}
+    if frames is not None:
+        simulation["frames"] = frames
+    if threads is not None:
+        simulation["threads"] = threads
+    return scene.with_overrides({"simulation": simulation})
+
+
+def _bake_one(scene: Scene, method: str, sampling: str, folder: Path, progress: bool) -> Run:
+    manifest = folder / MANIFEST_NAME
+    # A bake that fails before it writes a manifest must not leave us reading
+    # the one of an earlier comparison.
+    try:
+        manifest.unlink(missing_ok=True)
+    except OSError as e:
+        raise WeirError(f"cannot replace {manifest}: {e.strerror}") from e
+    try:
+        result = bake(scene, folder, progress=progress)
+        status, message = result.status, result.message
+    except SimulationError as e:
+        status, message = "failed", str(e)
+    return Run(method, sampling, folder, status, message, _read_manifest(manifest))
+
+
+def _read_manifest(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as e:
+        raise WeirError(f"cannot read {path}: {e}") from e
+
+
+def _summary(run: Run) -> str:
+    n = len(run.stats)
+    frames = f"{n} frame{'s' if n != 1 else ''}"
+    if run.status == "failed":
+        return f"failed after {frames}: {run.message}"
+    timing = f", {_mean(run.seconds_per_step) * 1e3:.3g} ms/step" if n else ""
+    return f"{run.status}, {frames}{timing}"
+
+
+def _say(enabled: bool, text: str) -> None:
+    if enabled:
+        print(text, file=sys.stderr, flush=True)
+
+
+# Numbers.
+
+def _number(value: Any) -> float:
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
+        else math.nan
+
+
+def _mean(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else math.nan
+
+
+def _max(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.max()) if a.size else math.nan
+
+
+def _last(a: np.ndarray) -> float:
+    return float(a[-1]) if a.size else math.nan
+
+
+def _energy_fraction(run: Run) -> float:
+    """Kinetic energy of the last frame over its peak (NaN if it never moved)."""
+    ke = run.series("kinetic_energy")
+    peak = _max(ke)
+    return _last(ke) / peak if peak > 0 else math.nan
+
+
+def _fmt(value: float, spec: str = ".3g") -> str:
+    return format(value, spec) if math.isfinite(value) else "n/a"
+
+
+def _count(value: float) -> str:
+    return f"{int(value):,}" if math.isfinite(value) else "n/a"
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if math.isfinite(a) and math.isfinite(b) and b > 0 else math.nan
+
+
+# The report.
+
+def _report(scene: Scene, runs: list[Run], samplings: tuple[str, ...], out: Path,
+            frames: int | None, threads: int | None) -> bytes:
+    name = scene.path.stem if scene.path else "scene"
+    by = {(r.method, r.sampling): r for r in runs}
+    lines = [f"# Weir compare: {name}", "",
+             "The scene baked with the paper's boundary method (`nie`: Nie et al., weighted "
+             "boundary particles, boundary force inside the PCISPH loop) and with the baseline "
+             "(`ihmsen`: Ihmsen et al. 2010, unweighted boundary particles, position and "
+             "velocity correction), everything else equal"
+             + (", once per obstacle sampling." if scene.obstacles else
+                "; the scene has no obstacles, so sampling does not apply."), "",
+             "Command:", "", "```", _command(scene, out, frames, threads, samplings), "```", ""]
+    lines += _parameters(scene, runs)
+    lines += _table1(name, scene, samplings, by)
+    lines += _settling(samplings, by)
+    lines += _density_section(samplings, by)
+    lines += _bakes(runs)
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+def _command(scene: Scene, out: Path, frames: int | None, threads: int | None,
+             samplings: tuple[str, ...]) -> str:
+    words = ["weir", "compare", str(scene.path) if scene.path else "SCENE.toml",
+             "--out", str(out)]
+    if frames is not None:
+        words += ["--frames", str(frames)]
+    if threads is not None:
+        words += ["--threads", str(threads)]
+    if scene.resolution is not None:
+        words += ["--resolution", scene.resolution]
+    if samplings != DEFAULT_SAMPLINGS and samplings != (NO_OBSTACLES,):
+        words += ["--samplings", ",".join(samplings)]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _parameters(scene: Scene, runs: list[Run]) -> list[str]:
+    sim = scene.simulation
+    threads_used = sorted({r.manifest.get("threads_used") for r in runs
+                           if r.manifest.get("threads_used") is not None})
+    total = sim.frames * scene.frame_time
+    rows = [
+        ("Scene file", f"`{scene.path}`" if scene.path else "(built in Python)"),
+        ("Resolution", scene.resolution or "the file's own values"),
+        ("Fluid particles", f"{scene.particle_count:,}"),
+        ("Particle radius r", f"{sim.particle_radius:g} m (spacing {scene.spacing:g} m, "
+                              f"kernel support {4 * sim.particle_radius:g} m)"),
+        ("Time step", f"{sim.time_step:g} s, {scene.steps_per_frame} steps per frame"),
+        ("Frames", f"{sim.frames} at {sim.fps:g} fps ({total:.3g} s simulated)"),
+        ("PCISPH", f"density error threshold {100 * sim.density_error:g} %, "
+                   f"{sim.min_iterations}-{sim.max_iterations} iterations per step"),
+        ("Corrected kernel (nie)", "on" if sim.corrected_kernel else "off"),
+        ("Surface tension", f"{sim.surface_tension:g}"),
+        ("Friction (ihmsen)", f"{sim.friction:g}"),
+        ("Threads", f"{sim.threads} requested (0 = all cores), "
+                    f"{', '.join(map(str, threads_used)) or 'n/a'} used; "
+                    f"{os.cpu_count()} CPUs"),
+        ("Obstacles", "; ".join(_obstacle(o, scene) for o in scene.obstacles) or "none"),
+        ("Weir", f"{__version__}, {datetime.now(timezone.utc).isoformat(timespec='seconds')}"),
+    ]
+    return ["## Parameters", "", "| Parameter | Value |", "|---|---|",
+            *[f"| {k} | {v} |" for k, v in rows], ""]
+
+
+def _obstacle(o, scene: Scene) -> str:
+    what = f"shape `{o.shape}`" if o.shape else f"mesh `{Path(o.mesh).name}`"
+    if o.shape == "letters":
+        what += f" ({json.dumps(o.text)})"
+    scale = o.scale[0] if len(set(o.scale)) == 1 else list(o.scale)
+    return (f"{what}, scale {scale}, boundary spacing {scene.boundary_spacing(o):g} m, "
+            f"seed {o.seed}")
+
+
+def _table1(name: str, scene: Scene, samplings: tuple[str, ...],
+            by: dict[tuple[str, str], Run]) -> list[str]:
+    m = TABLE_METHODS
+    head = (["Scene", "Sampling", "Fluid particles", "Boundary particles", "Time step (s)"]
+            + [f"{k} s/step" for k in m] + [f"{m[0]} / {m[1]}"]
+            + [f"{k} iterations" for k in m] + [f"{k} max leaks" for k in m]
+            + [f"{k} near-boundary error (%)" for k in m])
+    rows = []
+    for s in samplings:
+        runs = [by[(k, s)] for k in m]
+        fluid = next((r.particles for r in runs if r.particles is not None),
+                     scene.particle_count)
+        boundary = next((r.boundary_particles for r in runs
+                         if r.boundary_particles is not None), None)
+        sps = [_mean(r.seconds_per_step) for r in runs]
+        rows.append(
+            [name, s, f"{fluid:,}", f"{boundary:,}" if boundary is not None else "n/a",
+             f"{scene.simulation.time_step:g}"]
+            + [_flag(_fmt(v), r) for v, r in zip(sps, runs)]
+            + [_speed_ratio(*runs)]
+            + [_flag(_fmt(_mean(r.series("iterations_mean")), ".2f"), r) for r in runs]
+            + [_flag(_count(_max(r.series("leaks"))), r) for r in runs]
+            + [_flag(_fmt(100 * _mean(r.series("near_boundary_error")), ".3g"), r)
+               for r in runs])
+    phase_text = "; ".join(
+        f"{s}: " + " / ".join(_fmt(_mean(by[(k, s)].phase_seconds_per_step)) for k in m)
+        + f" s, ratio {_speed_ratio(*(by[(k, s)] for k in m), 'phase_seconds_per_step')}"
+        for s in samplings)
+    return ["## Time per step (the paper's Table 1)", "", _row(head),
+            _row(["---"] * 2 + ["---:"] * (len(head) - 2)), *map(_row, rows), "",
+            "s/step: mean over the frames of the frame's solver wall time / its steps "
+            "(writing excluded; the per-frame leak test included). "
+            f"{m[0]} / {m[1]}: the baseline's time over the paper's method's (> 1: the paper's "
+            "method is faster), over the frames both bakes finished. Iterations: mean PCISPH corrections per step. Max leaks: most "
+            "fluid particles inside a solid in any frame. Near-boundary error: mean over the "
+            "steps of the mean |rho - rho0| / rho0 of fluid particles with boundary neighbours. "
+            "The paper's Table 1 is single-threaded and averaged over 30k steps; see Threads "
+            "above, and expect noise on short bakes. "
+            "\"(failed)\" marks a bake that blew up, \"(interrupted)\" one stopped by Ctrl-C: "
+            "their numbers cover the frames they finished.",
+            "",
+            f"Solver phases only (sort, neighbours, forces, solve, integrate) per step, "
+            f"{m[0]} / {m[1]}: {phase_text}.", "",
+            "![Time per step and PCISPH iterations per frame](time_per_step.png)", "",
+            "## Leaks", "", "Fluid particles inside a solid obstacle at the end of each frame.",
+            "", "![Fluid particles inside solids per frame](leaks.png)", ""]
+
+
+def _speed_ratio(a: Run, b: Run, times: str = "seconds_per_step") -> str:
+    """Mean s/step of ``a`` over that of ``b``, over the frames both finished.
+
+    ``times`` names the ``Run`` property to use (or "phase_seconds_per_step").
+    """
+    common = np.intersect1d(a.frames, b.frames)
+    if common.size == 0:
+        return "n/a"
+    ta, tb = (_mean(getattr(r, times)[np.isin(r.frames, common)]) for r in (a, b))
+    text = _fmt(_ratio(ta, tb), ".2f")
+    partial = common.size < max(a.frames.size, b.frames.size)
+    return f"{text} (frames {int(common[0])}-{int(common[-1])})" if partial and text != "n/a" \
+        else text
+
+
+def _flag(text: str, run: Run) -> str:
+    """Mark the numbers of a bake that did not finish (they cover its frames)."""
+    if run.status in ("failed", "interrupted") and text != "n/a":
+        return f"{text} ({run.status})"
+    return text
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _settling(samplings: tuple[str, ...], by: dict[tuple[str, str], Run]) -> list[str]:
+    head = ["Sampling", "Method", "Frames", "Peak kinetic energy (J)",
+            "Final kinetic energy (J)", "Final / peak", "Flying, last frame", "Flying, max"]
+    rows = []
+    for s in samplings:
+        for k in TABLE_METHODS:
+            r = by[(k, s)]
+            ke = r.series("kinetic_energy")
+            flying = r.series("flying")
+            rows.append([s, _flag(k, r), str(len(r.stats)), _fmt(_max(ke)), _fmt(_last(ke)),
+                         _fmt(_energy_fraction(r)), _count(_last(flying)),
+                         _count(_max(flying))])
+    return ["## Coming to rest (the paper's Figure 7)", "",
+            "With the baseline, particles that hit irregularly sampled obstacles may keep "
+            "flying; with the paper's method the liquid should come to rest. Flying: fluid "
+            "particles with fewer than 5 neighbours moving faster than 0.5 m/s at the end of "
+            "the frame.", "", _row(head), _row(["---"] * 2 + ["---:"] * (len(head) - 2)),
+            *map(_row, rows), "",
+            "![Kinetic energy over time](kinetic_energy.png)", "",
+            "![Flying particles per frame](flying.png)", ""]
+
+
+def _density_section(samplings: tuple[str, ...], by: dict[tuple[str, str], Run]) -> list[str]:
+    means = "; ".join(
+        f"{s}: " + ", ".join(f"{k} {_fmt(100 * _mean(by[(k, s)].series('near_boundary_error')))} %"
+                             for k in TABLE_METHODS) for s in samplings)
+    return ["## Density error next to the solids (the paper's Figure 4)", "",
+            "Irregular sampling makes the unweighted boundary contributions of the baseline "
+            "too large where boundary particles are dense and too small where they are sparse; "
+            "the paper's mass weights (6) even them out. Mean near-boundary density error: "
+            f"{means}.", "",
+            "![Near-boundary density error per frame](boundary_density_error.png)", ""]
+
+
+def _bakes(runs: list[Run]) -> list[str]:
+    rows = [_row([f"[{r.name}]({r.name}/{MANIFEST_NAME})" if r.manifest else r.name,
+                  r.method, r.sampling, r.status, str(len(r.stats)),
+                  _cell(r.message)]) for r in runs]
+    return ["## Bakes", "", _row(["Folder", "Method", "Sampling", "Status", "Frames", "Message"]),
+            _row(["---"] * 4 + ["---:", "---"]), *rows]
+
+
+def _cell(text: str) -> str:
+    return " ".join(str(text or "").split()).replace("|", "\\|")
+
+
+# The plots.
+
+def _write_plots(out: Path, runs: list[Run], scene: Scene) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import LogFormatter, MaxNLocator
+
+    name = scene.path.stem if scene.path else "scene"
+    dt = scene.frame_time
+    plotted = [r for r in runs if r.stats]
+    samplings = list(dict.fromkeys(r.sampling for r in runs))
+
+    def figure(ncols: int = 1, width: float = 6.4) -> Figure:
+        fig = Figure(figsize=(width * ncols if ncols > 1 else width, 4.2))
+        FigureCanvasAgg(fig)
+        return fig
+
+    def line(ax, run: Run, x: np.ndarray, y: np.ndarray, label: str | None = None) -> None:
+        ax.plot(x, y, color=_COLORS.get(run.method), linestyle=_STYLES.get(run.sampling, "-"),
+                marker="o", markersize=3, label=label or _label(run))
+
+    def finish(ax, ylabel: str, xlabel: str = "frame") -> None:
+        if xlabel == "frame":
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
+        else:
+            ax.text(0.5, 0.5, "no frames baked", ha="center", va="center",
+                    transform=ax.transAxes)
+
+    fig = figure(2)
+    ax_t, ax_i = fig.subplots(1, 2)
+    for r in plotted:
+        line(ax_t, r, r.frames, r.seconds_per_step)
+        line(ax_i, r, r.frames, r.series("iterations_mean"))
+    finish(ax_t, "solver wall time per step (s)")
+    finish(ax_i, "PCISPH iterations per step (mean over the frame)")
+    ax_t.set_ylim(bottom=0)
+    ax_i.set_ylim(bottom=0)
+    fig.suptitle(f"{name}: time per step and iterations")
+    _save(fig, out / "time_per_step.png")
+
+    fig = figure()
+    ax = fig.subplots()
+    for r in plotted:
+        line(ax, r, r.frames, r.series("leaks"))
+    finish(ax, "fluid particles inside solids (count)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"{name}: leaks")
+    _save(fig, out / "leaks.png")
+
+    fig = figure()
+    ax = fig.subplots()
+    positive = False
+    for r in plotted:
+        ke = r.series("kinetic_energy")
+        positive |= bool(np.any(ke > 0))
+        line(ax, r, r.frames * dt, np.where(ke > 0, ke, np.nan))
+    if positive:
+        ax.set_yscale("log")
+        # Plain tick labels: the default ones go through mathtext.
+        ax.yaxis.set_major_formatter(LogFormatter())
+        ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False,
+                                                  minor_thresholds=(2, 0.5)))
+    finish(ax, "kinetic energy (J)", "time t = frame / fps (s)")
+    ax.set_title(f"{name}: kinetic energy" + ("" if positive else " (zero throughout)"))
+    _save(fig, out / "kinetic_energy.png")
+
+    fig = figure()
+    ax = fig.subplots()
+    for r in plotted:
+        line(ax, r, r.frames, r.series("flying"))
+    finish(ax, "flying particles (count)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"{name}: isolated particles faster than 0.5 m/s")
+    _save(fig, out / "flying.png")
+
+    fig = figure(len(samplings), width=5.0)
+    axes = np.atleast_1d(fig.subplots(1, len(samplings), sharey=True))
+    for ax, s in zip(axes, samplings):
+        for r in plotted:
+            if r.sampling == s:
+                line(ax, r, r.frames, 100 * r.series("near_boundary_error"),
+                     label=_label(r, sampling=False))
+        finish(ax, "near-boundary density error (%)" if ax is axes[0] else "")
+        ax.set_ylim(bottom=0)
+        ax.set_title(f"sampling: {s}" if s != NO_OBSTACLES else "no obstacles")
+    fig.suptitle(f"{name}: mean |rho - rho0| / rho0 of fluid particles next to solids")
+    _save(fig, out / "boundary_density_error.png")
+
+
+def _label(run: Run, sampling: bool = True) -> str:
+    text = run.method + (f", {run.sampling}" if sampling and run.sampling != NO_OBSTACLES else "")
+    if run.status != "complete":
+        text += f" ({run.status})"
+    return text
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=_DPI)
+    _write_atomic(path, buf.getvalue())
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    try:
+        write_atomic(path, data)
+    except OSError as e:
+        raise WeirError(f"cannot write {path}: {e.strerror}") from e
+
+
+# The command line (wired into weir.cli).
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``compare`` subcommand to ``subparsers`` (of ``weir.cli``'s parser)."""
+    from .cli import _count as count
+
+    p = subparsers.add_parser(
+        "compare", help="bake a scene with both boundary methods and write a report",
+        description="Bake SCENE with the paper's boundary method (nie) and the Ihmsen et al. "
+        "2010 baseline (ihmsen), under each obstacle sampling, into DIR/<method>-<sampling>/, "
+        "and write DIR/report.md with PNG plots.")
+    p.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--frames", type=count(1), metavar="N",
+                   help="frames to bake (overrides [simulation] frames)")
+    p.add_argument("--threads", type=count(0), metavar="T",
+                   help="threads, 0 = all cores (overrides [simulation] threads)")
+    p.add_argument("--resolution", metavar="NAME",
+                   help="apply the scene's [resolution.NAME] table to [simulation]")
+    p.add_argument("--samplings", type=_sampling_list, default=DEFAULT_SAMPLINGS,
+                   metavar="LIST", help="comma-separated obstacle samplings (default "
+                   f"{','.join(DEFAULT_SAMPLINGS)}; also: vertices)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    p.set_defaults(run=run)
+    return p
+
+
+def _sampling_list(text: str) -> tuple[str, ...]:
+    from .boundary import SAMPLING_MODES
+
+    chosen = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in chosen if s not in SAMPLING_MODES]
+    if bad or not chosen:
+        raise argparse.ArgumentTypeError(
+            (f"unknown sampling {bad[0]!r}" if bad else "expected at least one sampling")
+            + f" (valid: {', '.join(SAMPLING_MODES)})")
+    return chosen
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``weir compare``; WeirError and SimulationError propagate to ``weir.cli.main``.
+
+    Returns 0 when the report is written (failed bakes are in it and named on
+    stderr), 1 when every bake failed, 130 after Ctrl-C (the report covers
+    the bakes done).
+    """
+    from .cli import EXIT_FAILED, EXIT_INTERRUPTED
+    from .scene import load_scene
+
+    scene = load_scene(args.scene, resolution=args.resolution)
+    result = run_comparison(scene, args.out, frames=args.frames, threads=args.threads,
+                            progress=not args.quiet,
+                            samplings=getattr(args, "samplings", DEFAULT_SAMPLINGS))
+    failed = result.failed
+    if failed:
+        print(f"weir: {len(failed)} of {len(result.runs)} bakes failed ("
+              + ", ".join(r.name for r in failed) + f"); see {result.report}", file=sys.stderr)
+    if result.interrupted:
+        print(f"weir: interrupted; the report of the bakes done is {result.report}",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"weir: wrote {result.report}", file=sys.stderr)
+    return EXIT_FAILED if len(failed) == len(result.runs) else 0
