@@ -36,6 +36,19 @@ SMALL_SCENE: dict[str, Any] = {
 SMALL_SCENE_PARTICLES = 288
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_boundary_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Tests (and the bakes they start as subprocesses) cache boundary
+    samplings in a temporary folder, never in the user's ~/.cache."""
+    old = os.environ.get("WEIR_CACHE_DIR")
+    os.environ["WEIR_CACHE_DIR"] = str(tmp_path_factory.mktemp("boundary-cache"))
+    yield
+    if old is None:
+        os.environ.pop("WEIR_CACHE_DIR", None)
+    else:
+        os.environ["WEIR_CACHE_DIR"] = old
+
+
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--runslow", action="store_true", default=False,
                      help="run tests marked slow (also on when CI is set)")

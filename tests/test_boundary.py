@@ -18,8 +18,9 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from weir import boundary
-from weir.boundary import (HEX, Inside, MeshError, boundary_particles, boundary_stats,
-                           load_mesh, sample_surface, transform_matrix, winding_number)
+from weir.boundary import (HEX, Inside, MeshError, RayCrossings, boundary_particles,
+                           boundary_stats, load_mesh, sample_surface, transform_matrix,
+                           winding_number)
 from weir.errors import WeirError
 
 SPACING = 0.025
@@ -175,7 +176,9 @@ def test_random_is_seeded_and_varies_in_density():
     other, _ = sample_surface(mesh, SPACING, "random", seed=8)
     np.testing.assert_array_equal(points, again)
     assert points.shape != other.shape or not np.array_equal(points, other)
-    assert len(points) == round(mesh.area / SPACING ** 2)
+    # blue noise at a local spacing of 1/sqrt(2) .. sqrt(2) times SPACING:
+    # about area / SPACING^2 samples (measured 0.85 of it)
+    assert 0.7 < len(points) / (mesh.area / SPACING ** 2) < 1.1
     _, distance, _ = trimesh.proximity.closest_point(mesh, points)
     assert distance.max() < 1e-9
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-9)
@@ -183,7 +186,10 @@ def test_random_is_seeded_and_varies_in_density():
     counts = cKDTree(points).query_ball_point(surface_probes(mesh, 4000), 3 * SPACING,
                                               return_length=True)
     dense, sparse = np.percentile(counts, 95), np.percentile(counts, 5)
-    assert dense > 4 * max(sparse, 1)
+    assert dense > 2 * max(sparse, 1)  # measured 2.7
+    # ... and no holes: a plain random sampling's gaps let fluid through
+    gap, _ = cKDTree(points).query(surface_probes(mesh, 4000))
+    assert gap.max() < 1.5 * SPACING  # measured 1.29
 
 
 def test_bad_arguments():
@@ -458,6 +464,54 @@ def test_inside_union_of_meshes(tmp_path: Path):
     inside = Inside.from_obstacles(obstacles, tmp_path)
     points = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.5, 0, 0], [1.1, 0.1, 0], [2.0, 0, 0]])
     assert inside.contains(points).tolist() == [True, True, False, True, False]
+
+
+def test_ray_crossings_equals_the_reference_tests():
+    rng = np.random.default_rng(2)
+    torus = trimesh.creation.torus(major_radius=0.3, minor_radius=0.1)
+    points = rng.uniform(torus.bounds[0] - 0.02, torus.bounds[1] + 0.02, (600, 3))
+    fast = RayCrossings(torus).contains(points)
+    assert 0.1 < fast.mean() < 0.5
+    np.testing.assert_array_equal(fast, np.abs(winding_number(torus, points)) > 0.5)
+    np.testing.assert_array_equal(fast, torus.contains(points))
+    torus.invert()  # inward normals count -1 inside: still nonzero
+    np.testing.assert_array_equal(RayCrossings(torus).contains(points), fast)
+    flipped = trimesh.Trimesh(torus.vertices, torus.faces.copy())
+    flipped.faces[::7] = flipped.faces[::7, ::-1]  # inconsistent winding: parity
+    assert flipped.is_watertight and not flipped.is_winding_consistent
+    np.testing.assert_array_equal(RayCrossings(flipped).contains(points), fast)
+
+
+def test_ray_crossings_overlapping_parts_and_cavities():
+    a = trimesh.creation.box((0.4, 0.4, 0.4))
+    b = trimesh.creation.box((0.4, 0.4, 0.4)).apply_translation((0.2, 0.0, 0.0))
+    overlap = trimesh.util.concatenate([a, b])
+    points = np.array([[0.1, 0.0, 0.0], [-0.1, 0.0, 0.0], [0.35, 0.0, 0.0], [0.5, 0, 0]])
+    assert RayCrossings(overlap).contains(points).tolist() == [True, True, True, False]
+    inner = sphere(0.1)
+    inner.invert()
+    hollow = trimesh.util.concatenate([sphere(0.2), inner])
+    points = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.15, 0.0, 0.0], [0.0, 0.0, 0.18]])
+    assert RayCrossings(hollow).contains(points).tolist() == [False, False, True, True]
+
+
+def test_ray_crossings_on_a_lattice_aligned_with_the_mesh():
+    # rays from lattice points would run exactly along the box's edges and
+    # diagonals in an untilted frame
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.75, 0.75, 16)] * 3), -1).reshape(-1, 3)
+    expected = np.all(np.abs(grid) < 0.5, axis=1)
+    np.testing.assert_array_equal(RayCrossings(box).contains(grid), expected)
+
+
+def test_ray_crossings_with_a_triangle_fan():
+    # long thin triangles meeting at a centre, as in the island's bottom
+    disk = trimesh.creation.cylinder(radius=0.5, height=0.1, sections=256)
+    points = np.random.default_rng(4).uniform(-0.6, 0.6, (20_000, 3)) * [1, 1, 0.1]
+    expected = (np.hypot(points[:, 0], points[:, 1]) < 0.499) & (np.abs(points[:, 2]) < 0.05)
+    near_wall = np.abs(np.hypot(points[:, 0], points[:, 1]) - 0.5) < 2e-3
+    fast = RayCrossings(disk).contains(points)
+    np.testing.assert_array_equal(fast[~near_wall], expected[~near_wall])
 
 
 def test_winding_number_values():

@@ -593,11 +593,10 @@ def test_paper_scene_paper_resolution(name):
     assert f"{scene.particle_count:,} fluid" in scene.source
     obstacle, = scene.obstacles
     assert obstacle.spacing == 0.0 and scene.boundary_spacing(obstacle) == pytest.approx(0.75 * 0.025)
-    # The geometry matches the paper's: sampled at the fluid spacing 2r its
-    # surface would hold the paper's boundary count (random sampling: one
-    # particle per spacing^2 on average, even sampling packs hexagonally).
-    per_area = {"random": 1.0, "even": 2.0 / math.sqrt(3.0)}[obstacle.sampling]
-    estimate = per_area * _placed(obstacle).area / scene.spacing ** 2
+    # The geometry is the paper's: sampled evenly (hexagonal packing) at the
+    # fluid spacing 2r its surface holds the paper's boundary count (Weir's
+    # default spacing 1.5r places (4/3)^2 = 1.78 times as many).
+    estimate = 2.0 / math.sqrt(3.0) * _placed(obstacle).area / scene.spacing ** 2
     assert estimate == pytest.approx(boundary, rel=0.1)
 
 

@@ -12,7 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._weir_core import ffi, lib
+# OpenMP threads that wait at a barrier spin before they sleep. On a machine
+# shared with other work (Blender, a second bake) long spins steal the cores
+# the other threads need: measured on 2 cores with one competing process,
+# 65 ms/step with libgomp's default, 40 ms with this spin count, which costs
+# about 6 % on an idle machine. Set either variable yourself to choose.
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", "10000")
+
+from ._weir_core import ffi, lib  # noqa: E402  (reads the variables above when loaded)
 from .errors import SimulationError, WeirError
 
 
