@@ -561,14 +561,17 @@ def _write_plots(out: Path, runs: list[Run], scene: Scene) -> None:
     fig.suptitle(f"{name}: time per step and iterations")
     _save(fig, out / "time_per_step.png")
 
-    fig = figure()
-    ax = fig.subplots()
-    for r in plotted:
-        line(ax, r, r.frames, r.series("leaks"))
-    finish(ax, "fluid particles inside solids (count)")
-    ax.set_ylim(bottom=0)
-    ax.set_title(f"{name}: leaks")
-    _save(fig, out / "leaks.png")
+    def counts(key: str, ylabel: str, title: str) -> None:
+        fig = figure()
+        ax = fig.subplots()
+        for r in plotted:
+            line(ax, r, r.frames, r.series(key))
+        finish(ax, ylabel)
+        ax.set_ylim(bottom=0)
+        ax.set_title(f"{name}: {title}")
+        _save(fig, out / f"{key}.png")
+
+    counts("leaks", "fluid particles inside solids (count)", "leaks")
 
     fig = figure()
     ax = fig.subplots()
@@ -587,14 +590,7 @@ def _write_plots(out: Path, runs: list[Run], scene: Scene) -> None:
     ax.set_title(f"{name}: kinetic energy" + ("" if positive else " (zero throughout)"))
     _save(fig, out / "kinetic_energy.png")
 
-    fig = figure()
-    ax = fig.subplots()
-    for r in plotted:
-        line(ax, r, r.frames, r.series("flying"))
-    finish(ax, "flying particles (count)")
-    ax.set_ylim(bottom=0)
-    ax.set_title(f"{name}: isolated particles faster than 0.5 m/s")
-    _save(fig, out / "flying.png")
+    counts("flying", "flying particles (count)", "isolated particles faster than 0.5 m/s")
 
     fig = figure(len(samplings), width=5.0)
     axes = np.atleast_1d(fig.subplots(1, len(samplings), sharey=True))
