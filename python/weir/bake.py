@@ -184,18 +184,24 @@ def _new_solver(core, scene: Scene):
 
 def _boundary(scene: Scene):
     """Boundary particles of the scene's obstacles (cached per mesh and
-    spacing), without those farther than one support radius outside the
-    container, which can never touch the fluid."""
+    spacing), without those the fluid can never touch: farther than one
+    support radius outside the container, or facing a container wall across
+    a gap narrower than a particle (2r): a solid standing on the floor has
+    its bottom there, and those particles, with normals into the floor, made
+    the baseline's direct forcing push fluid into the floor and blow up on
+    the CBD scene."""
     import numpy as np
 
     from .boundary import boundary_particles
 
     points, normals = boundary_particles(scene.obstacles, _scene_dir(scene),
                                          scene.boundary_spacing(None))
-    h = 4.0 * scene.simulation.particle_radius
-    lo = np.asarray(scene.container.min) - h
-    hi = np.asarray(scene.container.max) + h
-    keep = np.all((points >= lo) & (points <= hi), axis=1)
+    r = scene.simulation.particle_radius
+    lo, hi = np.asarray(scene.container.min), np.asarray(scene.container.max)
+    keep = np.all((points >= lo - 4 * r) & (points <= hi + 4 * r), axis=1)
+    against_min = (points - lo < 2 * r) & (normals < -0.5)
+    against_max = (hi - points < 2 * r) & (normals > 0.5)
+    keep &= ~np.any(against_min | against_max, axis=1)
     return points[keep], normals[keep]
 
 
