@@ -22,6 +22,8 @@
  * along the normal; its velocity loses the component into the solid and the
  * share `friction` of its tangential part. This runs on the predicted
  * positions after each prediction and on the final state after integration.
+ * Boundary particles with a zero normal take no part in it (the caller marks
+ * so the faces that rest against the container, which fluid cannot reach).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -74,13 +76,16 @@ void ihmsen_correct(const weir_sim *s, const weir_particles *p, float *x, float 
         int32_t kb = -1;
         for (int32_t k = off[i]; k < off[i + 1]; k++) {
             int32_t j = idx[k];
+            float nn = bn[j] * bn[j] + bn[nb + j] * bn[nb + j] + bn[2 * nb + j] * bn[2 * nb + j];
             float dx = x[i] - bx[j], dy = x[n + i] - bx[nb + j], dz = x[2 * n + i] - bx[2 * nb + j];
             float d2 = dx * dx + dy * dy + dz * dz;
-            if (d2 < best) {
+            if (nn > 0.5f && d2 < best) {
                 best = d2;
                 kb = j;
             }
         }
+        if (kb < 0)
+            continue;
         float nrm[3] = {bn[kb], bn[nb + kb], bn[2 * nb + kb]};
         float dist = 0.0f;
         for (int c = 0; c < 3; c++)
