@@ -271,31 +271,31 @@ static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
 #pragma omp parallel num_threads(s->threads) reduction(max : vmax2) reduction(| : bad) \
     reduction(+ : flying)
     {
-    double ke = 0.0;
+        double ke = 0.0;
 #pragma omp for schedule(static)
-    for (int64_t i = 0; i < n; i++) {
-        float v2 = 0.0f;
-        for (int k = 0; k < 3; k++) {
-            int64_t a = k * n + i;
-            float v = p->vel[a] + dt * (p->acc_ext[a] + p->acc_p[a]);
-            float x = p->pos[a] + dt * v;
-            if (x < lo[k]) {
-                x = lo[k];
-                v = v < 0.0f ? 0.0f : v;
-            } else if (x > hi[k]) {
-                x = hi[k];
-                v = v > 0.0f ? 0.0f : v;
+        for (int64_t i = 0; i < n; i++) {
+            float v2 = 0.0f;
+            for (int k = 0; k < 3; k++) {
+                int64_t a = k * n + i;
+                float v = p->vel[a] + dt * (p->acc_ext[a] + p->acc_p[a]);
+                float x = p->pos[a] + dt * v;
+                if (x < lo[k]) {
+                    x = lo[k];
+                    v = v < 0.0f ? 0.0f : v;
+                } else if (x > hi[k]) {
+                    x = hi[k];
+                    v = v > 0.0f ? 0.0f : v;
+                }
+                p->vel[a] = v;
+                p->pos[a] = x;
+                v2 += v * v;
             }
-            p->vel[a] = v;
-            p->pos[a] = x;
-            v2 += v * v;
+            bad |= !(v2 < INFINITY);
+            vmax2 = v2 > vmax2 ? v2 : vmax2;
+            ke += v2;
+            flying += (off[i + 1] - off[i] < WEIR_FLY_NEIGHBORS) && v2 > fly2;
         }
-        bad |= !(v2 < INFINITY);
-        vmax2 = v2 > vmax2 ? v2 : vmax2;
-        ke += v2;
-        flying += (off[i + 1] - off[i] < WEIR_FLY_NEIGHBORS) && v2 > fly2;
-    }
-    part[omp_get_thread_num() * WEIR_PAD] = ke;
+        part[omp_get_thread_num() * WEIR_PAD] = ke;
     }
     double ke = 0.0;
     for (int t = 0; t < s->threads; t++)
