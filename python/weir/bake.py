@@ -3,14 +3,16 @@
 There is one bake path for every front end: the command line calls ``bake``
 (and so will the Blender add-on). Each frame runs ``steps_per_frame`` solver
 steps; after every step the bake checks for a blow-up and for a stop request
-(Ctrl-C or ``cancel``). A finished frame is written to ``frame_NNNN.ply`` and
-``manifest.json`` is rewritten, both atomically, so the output folder is
-consistent whenever the bake stops.
+(Ctrl-C or ``cancel``). A finished frame is written to ``frame_NNNN.ply``
+(and ``vdb/``, ``mesh/`` through ``weir.export``), then a resume snapshot
+(``weir.state``, every ``[output] state_every`` frames), then
+``manifest.json`` is rewritten, each atomically, so the output folder is
+consistent whenever the bake stops, and ``bake(..., resume=True)`` can go on
+from the last snapshot with the same frames an uninterrupted bake writes.
 """
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import re
 import shutil
@@ -23,20 +25,22 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator, TextIO
 
-from . import __version__
-from .atomic import write_atomic
+from . import __version__, state
 from .errors import SimulationError, WeirError
+from .export import (FRAME_NAME, MANIFEST_NAME, MESH_DIR, VDB_DIR, ExportSettings,
+                     check_export, export_arrays, mesh_name, read_manifest, vdb_name,
+                     write_manifest)
 from .ply import particle_vertices, write_ply
 from .scene import Scene
 
-MANIFEST_NAME = "manifest.json"
-FRAME_NAME = "frame_{:04d}.ply"
 PHASES = ("sort", "neighbors", "forces", "solve", "integrate")
 #: A particle may cross at most this fraction of the kernel support per step.
 MAX_SUPPORT_FRACTION = 0.5
 # Files of an earlier bake in the output folder, replaced by a new bake.
 _OLD_OUTPUT = re.compile(r"frame_\d{4,}\.ply|\.frame_\d{4,}\.ply\.tmp|"
                          r"manifest\.json|\.manifest\.json\.tmp")
+# Folders of an earlier bake, removed by a new bake.
+_OLD_FOLDERS = (state.STATE_DIR, VDB_DIR, MESH_DIR)
 
 
 @dataclass(frozen=True)
@@ -120,11 +124,12 @@ class BakeResult:
 
 def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
          threads: int | None = None, progress: bool = True,
-         cancel: threading.Event | None = None) -> BakeResult:
+         cancel: threading.Event | None = None, resume: bool = False) -> BakeResult:
     """Bake ``scene`` into ``out_dir``: ``frame_0001.ply`` ... and ``manifest.json``.
 
     Nothing is written before the scene (with the overrides) has validated
-    and fits in memory. Files of an earlier bake in ``out_dir`` are replaced.
+    and fits in memory. Without ``resume``, files and folders (``state/``,
+    ``vdb/``, ``mesh/``) of an earlier bake in ``out_dir`` are replaced.
 
     Parameters
     ----------
@@ -138,6 +143,11 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
     cancel : threading.Event, optional
         Set it (from another thread) to stop after the current step, like
         Ctrl-C does in the main thread.
+    resume : bool
+        Continue the interrupted bake in ``out_dir`` from its last resume
+        snapshot; the scene (with the overrides) must simulate the same
+        thing with the same ``threads``. ``[output]`` may differ, and
+        ``frames`` may grow. A complete bake is left as it is.
 
     Returns
     -------
@@ -151,17 +161,79 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
     SimulationError
         When the simulation blows up; the manifest then says "failed" and
         the frames before stay.
+    WeirError
+        When a file cannot be written (the message names it; the manifest
+        says "failed" if it can still be written, and the bake can be
+        resumed), or ``resume`` finds nothing to resume or a different scene.
     """
     overrides = {k: v for k, v in (("frames", frames), ("threads", threads)) if v is not None}
     if overrides:
         scene = scene.with_overrides({"simulation": overrides})
     core = _import_core()
     scene.check_memory()
-    solver = _new_solver(core, scene)
-    job = _Bake(scene, solver, _prepare_output(Path(out_dir)), core.WeirError,
+    if scene.output.vdb or scene.output.mesh:
+        check_export()
+    out = Path(out_dir)
+    if resume:
+        snapshot, old = _resume_point(scene, out)
+        if snapshot.frame >= scene.simulation.frames and old.get("status") == "complete":
+            message = (f"the bake in {out} is already complete ({snapshot.frame} frames): "
+                       "nothing to resume")
+            return BakeResult(out, "complete", int(old.get("particles", 0)),
+                              tuple(old.get("frames", [])), (), message)
+        solver = _restored_solver(core, scene, snapshot)
+    else:
+        solver, snapshot, old = _new_solver(core, scene), None, None
+        out = _prepare_output(out)
+    job = _Bake(scene, solver, out, core.WeirError,
                 Progress(enabled=progress), cancel or threading.Event())
+    if snapshot is not None:
+        job.restore(snapshot, old)
     with _sigint_sets(job.stop):
         return job.run()
+
+
+def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, Any]]:
+    """The snapshot and manifest to resume from, after checking that they
+    belong to a bake of the same scene with the same thread count."""
+    if not (out / MANIFEST_NAME).is_file():
+        raise WeirError(f"cannot resume: {out} holds no bake (no {MANIFEST_NAME}); "
+                        "bake without --resume to start one")
+    manifest = read_manifest(out)
+    snapshot = state.latest(out)
+    if snapshot is None:
+        raise WeirError(f"cannot resume: {out / state.STATE_DIR} holds no resume state "
+                        "(the bake stopped before its first snapshot, or it was made "
+                        "without one); bake again without --resume")
+    params = scene.to_dict()
+    if snapshot.scene_hash != state.scene_hash(params):
+        changed = state.differences(manifest.get("parameters") or {}, params)
+        what = ", ".join(changed) if changed else "its parameters"
+        raise WeirError(f"cannot resume the bake in {out}: the scene differs from the one "
+                        f"it was baked with ({what}); bake again without --resume, or "
+                        "restore the scene")
+    if snapshot.threads != scene.simulation.threads:
+        raise WeirError(f"cannot resume the bake in {out}: it ran with threads = "
+                        f"{snapshot.threads} and this run asks for threads = "
+                        f"{scene.simulation.threads}; frames are identical only with the "
+                        f"same thread count: pass --threads {snapshot.threads}")
+    return snapshot, manifest
+
+
+def _restored_solver(core, scene: Scene, snapshot: state.Snapshot):
+    """A solver holding the snapshot's arrays in their saved order."""
+    if snapshot.ids.shape[0] != scene.particle_count:
+        raise WeirError(f"cannot resume: the state holds {snapshot.ids.shape[0]:,} particles "
+                        f"and the scene {scene.particle_count:,}")
+    boundary = _boundary(scene) if scene.obstacles else None
+    try:
+        solver = core.Solver(scene.solver_params(), snapshot.pos.T, snapshot.vel.T,
+                             ids=snapshot.ids, boundary=boundary)
+    except core.WeirError as e:
+        raise SimulationError(f"cannot create the solver: {e}") from e
+    solver.density[:] = snapshot.density
+    solver.pressure[:] = snapshot.pressure
+    return solver
 
 
 def _import_core():
@@ -184,12 +256,13 @@ def _new_solver(core, scene: Scene):
 
 def _boundary(scene: Scene):
     """Boundary particles of the scene's obstacles (cached per mesh and
-    spacing), without those the fluid can never touch: farther than one
-    support radius outside the container, or facing a container wall across
-    a gap narrower than a particle (2r): a solid standing on the floor has
-    its bottom there, and those particles, with normals into the floor, made
-    the baseline's direct forcing push fluid into the floor and blow up on
-    the CBD scene."""
+    spacing), without those farther than one support radius outside the
+    container. Those facing a container wall across a gap narrower than a
+    particle (2r), like the bottom of a solid standing on the floor, keep
+    their place in the density and the pressure force but get a zero normal,
+    which takes them out of the baseline's direct forcing: their normals
+    point into the floor, and projecting fluid along them blew the CBD scene
+    up (dropping them instead opened a slot under the letters' edges)."""
     import numpy as np
 
     from .boundary import boundary_particles
@@ -201,7 +274,7 @@ def _boundary(scene: Scene):
     keep = np.all((points >= lo - 4 * r) & (points <= hi + 4 * r), axis=1)
     against_min = (points - lo < 2 * r) & (normals < -0.5)
     against_max = (hi - points < 2 * r) & (normals > 0.5)
-    keep &= ~np.any(against_min | against_max, axis=1)
+    normals = np.where(np.any(against_min | against_max, axis=1)[:, None], 0.0, normals)
     return points[keep], normals[keep]
 
 
@@ -226,8 +299,12 @@ def _prepare_output(out: Path) -> Path:
         for old in out.iterdir():
             if _OLD_OUTPUT.fullmatch(old.name):
                 old.unlink()
+            elif old.name in _OLD_FOLDERS and old.is_dir():
+                shutil.rmtree(old)
     except OSError as e:
-        raise WeirError(f"cannot prepare the output folder {out}: {e.strerror}") from e
+        where = f" ({e.filename})" if e.filename and str(e.filename) != str(out) else ""
+        raise WeirError(f"cannot prepare the output folder {out}{where}: "
+                        f"{e.strerror or e}") from e
     return out
 
 
@@ -262,7 +339,15 @@ class _Bake:
         self.limit = MAX_SUPPORT_FRACTION * p.support_radius / p.time_step
         self.frames: list[int] = []
         self.stats: list[FrameStats] = []
+        self.outputs: dict[str, dict[str, str]] = {}
         self.steps = 0
+        self.first = 1
+        self.resumed: list[dict[str, Any]] = []
+        self.hash = state.scene_hash(scene.to_dict())
+        o = scene.output
+        self.export = ExportSettings(vdb=o.vdb, mesh=o.mesh, mesh_format=o.mesh_format,
+                                     particle_radius=scene.simulation.particle_radius,
+                                     voxel_size=o.voxel_size, fps=scene.simulation.fps)
         self.inside = _inside_test(scene)
         self.threads_used: int | None = None
         self.clock = time.perf_counter()
@@ -272,12 +357,38 @@ class _Bake:
     def total(self) -> int:
         return self.scene.simulation.frames
 
+    def restore(self, snapshot: state.Snapshot, manifest: dict[str, Any]) -> None:
+        """Continue after ``snapshot``: its frames, steps and statistics, and
+        the outputs ``manifest`` lists for those frames."""
+        self.first = snapshot.frame + 1
+        self.steps = snapshot.steps
+        self.stats = [FrameStats(**s) for s in snapshot.stats]
+        # The snapshot's statistics list its frames; the manifest, written
+        # after the snapshot, may lack the last one (a crash between them).
+        self.frames = [s.frame for s in self.stats]
+        listed = manifest.get("outputs") or {}
+        self.outputs = {str(f): listed.get(str(f)) or self._files_of(f) for f in self.frames}
+        self.threads_used = manifest.get("threads_used")
+        self.started = manifest.get("started", self.started)
+        self.resumed = list(manifest.get("resumed", [])) + [
+            {"at": _now(), "from_frame": snapshot.frame}]
+
+    def _files_of(self, frame: int) -> dict[str, str]:
+        """The output files of ``frame`` that exist in the folder."""
+        o = self.scene.output
+        names = {"particles": FRAME_NAME.format(frame), "vdb": vdb_name(frame),
+                 "mesh": mesh_name(frame, o.mesh_format)}
+        return {kind: name for kind, name in names.items() if (self.out / name).is_file()}
+
     def run(self) -> BakeResult:
-        self.progress.line(f"weir: baking {self.solver.n:,} particles, {self.total} frames of "
+        verb = f"resuming at frame {self.first}:" if self.first > 1 else "baking"
+        self.progress.line(f"weir: {verb} {self.solver.n:,} particles, {self.total} frames of "
                            f"{self.scene.steps_per_frame} steps -> {self.out}")
         self._write_manifest("running")
         try:
-            for frame in range(1, self.total + 1):
+            if self.first == 1 and not self.resumed:
+                self._save_state(0)  # so that a bake failing in frame 1 can resume too
+            for frame in range(self.first, self.total + 1):
                 if not self._bake_frame(frame):
                     return self._finish("interrupted", frame)
         except WeirError as e:
@@ -300,14 +411,30 @@ class _Bake:
             records.append(self._step(frame))
         leaks = int(self.inside.contains(self.solver.positions()).sum()) if self.inside else 0
         stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
-        self._write_frame(frame)
+        written = time.perf_counter()
+        self.outputs[str(frame)] = self._write_frame(frame)
         self.frames.append(frame)
         self.stats.append(stats)
+        exported = time.perf_counter() - written
+        if frame % self.scene.output.state_every == 0 or frame == self.total:
+            self._save_state(frame)
         self._write_manifest("running")
-        self.progress.frame(stats, self.total, self.steps,
-                            self.total * self.scene.steps_per_frame,
-                            time.perf_counter() - self.clock)
+        self.progress.frame(stats, self.total, self.steps - self.first_steps,
+                            (self.total - self.first + 1) * self.scene.steps_per_frame,
+                            time.perf_counter() - self.clock, exported)
         return True
+
+    @property
+    def first_steps(self) -> int:
+        """Steps done before this run (by the bake it resumes)."""
+        return (self.first - 1) * self.scene.steps_per_frame
+
+    def _save_state(self, frame: int) -> None:
+        s = self.solver
+        state.save(self.out, state.Snapshot(
+            frame=frame, steps=self.steps, pos=s.pos, vel=s.vel, density=s.density,
+            pressure=s.pressure, ids=s.ids, stats=[st.to_json() for st in self.stats],
+            scene_hash=self.hash, threads=self.scene.simulation.threads))
 
     def _step(self, frame: int):
         self.steps += 1
@@ -329,21 +456,32 @@ class _Bake:
                 f"support radius {p.support_radius:g} m per step); lower time_step, or check "
                 "the initial velocities and viscosity")
 
-    def _write_frame(self, frame: int) -> None:
-        if not self.scene.output.particles:
-            return
+    def _write_frame(self, frame: int) -> dict[str, str]:
+        """Write the frame's particles, VDB and mesh; return what was written."""
         s = self.solver
-        path = self.out / FRAME_NAME.format(frame)
-        time_s = frame * self.scene.frame_time
-        comments = [f"weir {__version__}", f"frame {frame} time {time_s:g} s"]
-        try:
-            write_ply(path, particle_vertices(s.pos, s.vel, s.density, s.pressure, s.ids), comments)
-        except OSError as e:
-            raise WeirError(f"cannot write {path}: {e.strerror}") from e
+        written: dict[str, str] = {}
+        if self.scene.output.particles:
+            name = FRAME_NAME.format(frame)
+            path = self.out / name
+            time_s = frame * self.scene.frame_time
+            comments = [f"weir {__version__}", f"frame {frame} time {time_s:g} s"]
+            try:
+                write_ply(path, particle_vertices(s.pos, s.vel, s.density, s.pressure, s.ids),
+                          comments)
+            except OSError as e:
+                raise WeirError(f"cannot write {path}: {e.strerror or e}") from e
+            written["particles"] = name
+        if self.export.any:
+            written.update(export_arrays(self.out, frame, s.positions(), s.velocities(),
+                                         s.density, s.ids, self.export))
+        return written
 
     def _finish(self, status: str, frame: int) -> BakeResult:
         elapsed = _duration(time.perf_counter() - self.clock)
-        if status == "complete":
+        if status == "complete" and self.first > 1:
+            message = (f"resumed and baked frames {self.first} to {self.total} to {self.out} "
+                       f"in {elapsed}; the bake is complete")
+        elif status == "complete":
             message = f"baked {len(self.frames)} frames to {self.out} in {elapsed}"
         else:
             message = (f"interrupted at frame {frame} after step {self.steps}; "
@@ -353,12 +491,7 @@ class _Bake:
                           tuple(self.stats), message)
 
     def _write_manifest(self, status: str, message: str | None = None) -> None:
-        path = self.out / MANIFEST_NAME
-        text = json.dumps(self._manifest(status, message), indent=2, allow_nan=False)
-        try:
-            write_atomic(path, (text + "\n").encode("utf-8"))
-        except OSError as e:
-            raise WeirError(f"cannot write {path}: {e.strerror}") from e
+        write_manifest(self.out, self._manifest(status, message))
 
     def _manifest(self, status: str, message: str | None) -> dict[str, Any]:
         scene, p = self.scene, self.solver.params
@@ -380,7 +513,13 @@ class _Bake:
             "threads_used": self.threads_used,
             "frames_requested": self.total,
             "frames": list(self.frames),
-            "files": [FRAME_NAME.format(f) for f in self.frames] if scene.output.particles else [],
+            "files": [o["particles"] for f in self.frames
+                      if "particles" in (o := self.outputs.get(str(f), {}))],
+            "outputs": {str(f): self.outputs.get(str(f), {}) for f in self.frames},
+            "scene_hash": self.hash,
+            "threads": scene.simulation.threads,
+            "state_every": scene.output.state_every,
+            "resumed": self.resumed,
             "frame_stats": [s.to_json() for s in self.stats],
         }
 
@@ -406,7 +545,8 @@ class Progress:
     """The progress line on stderr: redrawn in place on a terminal, else one line per frame.
 
     It shows the frame, solver steps per second, the mean PCISPH iterations
-    per step, the density error (average and maximum, percent) and the ETA.
+    per step, the density error (average and maximum, percent), the time the
+    frame's files took to write (particles, VDB, mesh) and the ETA.
 
     Parameters
     ----------
@@ -430,15 +570,16 @@ class Progress:
             self.stream.flush()
 
     def frame(self, stats: FrameStats, frames: int, steps_done: int, steps_total: int,
-              elapsed: float) -> None:
-        """Report a finished frame."""
+              elapsed: float, export_time: float = 0.0) -> None:
+        """Report a finished frame; ``export_time`` is the seconds its files took."""
         if not self.enabled:
             return
         rate = steps_done / elapsed if elapsed > 0 else float("inf")
         eta = (steps_total - steps_done) / rate if rate > 0 else 0.0
         text = (f"frame {stats.frame}/{frames} | {rate:.1f} steps/s | "
                 f"iter {stats.iterations_mean:.1f} | err {100 * stats.density_error_avg:.2f}% avg "
-                f"{100 * stats.density_error_max:.2f}% max | ETA {_clock(eta)}")
+                f"{100 * stats.density_error_max:.2f}% max | ETA {_clock(eta)} | "
+                f"write {export_time:.2f} s")
         if self.tty:
             text = text[: shutil.get_terminal_size().columns - 1]
             self.stream.write("\r" + text.ljust(self._open))

@@ -1,7 +1,10 @@
-"""The ``weir`` command line; thin: parsing, then ``weir.bake.bake``.
+"""The ``weir`` command line; thin: parsing, then ``weir.bake.bake`` or
+``weir.export.export_cache``.
 
 Exit status: 0 done, 1 the simulation failed, 2 bad input (scene, options,
-output folder), 130 interrupted by Ctrl-C. Errors are one line on stderr.
+output folder) or a file that cannot be written or read (a full disk, an
+unwritable folder: the message names the file), 130 interrupted by Ctrl-C.
+Errors are one line on stderr.
 """
 from __future__ import annotations
 
@@ -37,6 +40,16 @@ def _count(low: int):
     return parse
 
 
+def _length(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a length in m, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="weir", description="Weir: a PCISPH particle liquid simulator.")
     parser.add_argument("--version", action="version", version=f"weir {__version__}")
@@ -53,8 +66,32 @@ def _parser() -> argparse.ArgumentParser:
     bake.add_argument("--resolution", metavar="NAME",
                       help="apply the scene's [resolution.NAME] table to [simulation], "
                       "e.g. --resolution paper")
+    bake.add_argument("--vdb", action="store_true",
+                      help="also write vdb/frame_NNNN.vdb (sets [output] vdb = true)")
+    bake.add_argument("--mesh", action="store_true",
+                      help="also write mesh/frame_NNNN.ply (sets [output] mesh = true)")
+    bake.add_argument("--resume", action="store_true",
+                      help="continue the interrupted bake in DIR from its last saved state")
     bake.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     bake.set_defaults(run=_bake)
+    export = commands.add_parser(
+        "export", help="build VDB files and meshes from a baked particle cache",
+        description="Build CACHE/vdb/frame_NNNN.vdb and/or CACHE/mesh/frame_NNNN.* from "
+        "the PLY frames of a bake, without simulating, in parallel over frames.")
+    export.add_argument("cache", metavar="CACHE", help="a bake's output folder")
+    export.add_argument("--vdb", action="store_true", help="write VDB files")
+    export.add_argument("--mesh", action="store_true", help="write surface meshes")
+    export.add_argument("--frames", metavar="A:B",
+                        help="frames A to B, both included (also A:, :B or N); default all")
+    export.add_argument("--voxel-size", type=_length, metavar="V",
+                        help="voxel size in m, 0 = from the particle radius "
+                        "(default: the bake's [output] voxel_size)")
+    export.add_argument("--mesh-format", choices=("ply", "obj"),
+                        help="mesh file format (default: the bake's [output] mesh_format)")
+    export.add_argument("--workers", type=_count(1), metavar="N",
+                        help="processes, default the number of cores")
+    export.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    export.set_defaults(run=_export)
     from . import compare  # its options reuse _count, so it is imported here
 
     compare.add_parser(commands)
@@ -66,13 +103,28 @@ def _bake(args: argparse.Namespace) -> int:
     from .scene import load_scene
 
     scene = load_scene(args.scene, resolution=args.resolution)
+    switches = {k: True for k in ("vdb", "mesh") if getattr(args, k)}
+    if switches:
+        scene = scene.with_overrides({"output": switches})
     result = bake(scene, args.out, frames=args.frames, threads=args.threads,
-                  progress=not args.quiet)
+                  progress=not args.quiet, resume=args.resume)
     if result.status == "interrupted":
         print(f"weir: {result.message}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not args.quiet:
         print(f"weir: {result.message}", file=sys.stderr)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from .export import export_cache
+
+    report = export_cache(args.cache, vdb=args.vdb, mesh=args.mesh, frames=args.frames,
+                          voxel_size=args.voxel_size, mesh_format=args.mesh_format,
+                          workers=args.workers, progress=not args.quiet)
+    if not args.quiet:
+        print(f"weir: exported {len(report.frames)} frames in {report.seconds:.1f} s",
+              file=sys.stderr)
     return 0
 
 

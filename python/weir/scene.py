@@ -302,10 +302,25 @@ class Output:
     Attributes
     ----------
     particles : bool
-        Write a PLY file of the particles per frame.
+        Write a PLY file of the particles per frame (``frame_NNNN.ply``).
+    vdb : bool
+        Write an OpenVDB file per frame (``vdb/frame_NNNN.vdb``).
+    mesh : bool
+        Write a surface mesh per frame (``mesh/frame_NNNN.ply`` or ``.obj``).
+    mesh_format : str
+        "ply" (binary, with per-vertex velocity) or "obj".
+    voxel_size : float
+        VDB and mesh voxel size in m; 0 = derived from the particle radius.
+    state_every : int
+        Frames between resume snapshots (``state/``), >= 1.
     """
 
     particles: bool = _key(_boolean, True)
+    vdb: bool = _key(_boolean, False)
+    mesh: bool = _key(_boolean, False)
+    mesh_format: str = _key(_string, "ply", _one_of("ply", "obj"))
+    voxel_size: float = _key(_number, 0.0, _at_least(0))
+    state_every: int = _key(_integer, 1, _at_least(1))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,399 @@
+"""Per-frame VDB and mesh export, and re-export of an existing particle cache.
+
+The bake and ``weir export`` call the same function, ``export_arrays``, so
+a frame exported later from its PLY file is made exactly as the bake made
+it. ``export_cache`` reads the PLY frames of a cache and exports a range of
+them in parallel over frames (one process per frame at a time); a frame that
+fails is reported with its path while the others complete, and the manifest
+is updated (atomically) with what exists afterwards.
+
+Layout of a cache folder::
+
+    frame_NNNN.ply          particles (written by the bake only)
+    vdb/frame_NNNN.vdb      grids: surface, vel, density, points
+    mesh/frame_NNNN.ply     surface mesh (or .obj)
+    state/state_NNNN.npz    resume snapshot (weir.state)
+    manifest.json
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .atomic import write_atomic
+from .errors import WeirError
+
+MANIFEST_NAME = "manifest.json"
+FRAME_NAME = "frame_{:04d}.ply"
+VDB_DIR = "vdb"
+MESH_DIR = "mesh"
+MESH_FORMATS = ("ply", "obj")
+#: How the export processes start. Not "fork": a process that has run the
+#: OpenVDB writer (a bake, the Blender add-on) holds TBB and OpenMP thread
+#: pools that a forked child inherits in a broken state and can hang on.
+START_METHOD = "spawn"
+
+
+@dataclass(frozen=True)
+class ExportSettings:
+    """What to export per frame.
+
+    Attributes
+    ----------
+    vdb, mesh : bool
+        Write ``vdb/frame_NNNN.vdb`` and ``mesh/frame_NNNN.<mesh_format>``.
+    mesh_format : str
+        "ply" (binary, with per-vertex velocity) or "obj".
+    particle_radius : float
+        r in m.
+    voxel_size : float
+        m; 0 = ``weir.vdb.default_voxel_size(particle_radius)``.
+    fps : float
+        Frames per second, written into the VDB metadata.
+    """
+
+    vdb: bool = False
+    mesh: bool = False
+    mesh_format: str = "ply"
+    particle_radius: float = 0.025
+    voxel_size: float = 0.0
+    fps: float = 24.0
+
+    @property
+    def any(self) -> bool:
+        return self.vdb or self.mesh
+
+
+def vdb_name(frame: int) -> str:
+    """The VDB file of a frame, relative to the cache folder."""
+    return f"{VDB_DIR}/frame_{frame:04d}.vdb"
+
+
+def mesh_name(frame: int, mesh_format: str) -> str:
+    """The mesh file of a frame, relative to the cache folder."""
+    return f"{MESH_DIR}/frame_{frame:04d}.{mesh_format}"
+
+
+def _vdb():
+    try:
+        from . import vdb
+    except ImportError as e:
+        raise WeirError(f"VDB and mesh export are not available ({e}); build the OpenVDB "
+                        "unit with `python build.py`") from e
+    if not getattr(vdb, "available", lambda: True)():
+        raise WeirError("VDB and mesh export are not available: the OpenVDB unit is not "
+                        "built (install libopenvdb-dev and libboost-dev, then run "
+                        "`python build.py` or `pip install -e .`)")
+    return vdb
+
+
+def check_export() -> None:
+    """Raise WeirError unless ``weir.vdb`` can write VDB files and meshes."""
+    _vdb()
+
+
+def _mkdir(folder: Path) -> None:
+    try:
+        folder.mkdir(exist_ok=True)
+    except OSError as e:
+        raise WeirError(f"cannot create the folder {folder}: {e.strerror or e}") from e
+
+
+def export_arrays(out: Path, frame: int, positions: np.ndarray, velocities: np.ndarray,
+                  density: np.ndarray, ids: np.ndarray,
+                  settings: ExportSettings) -> dict[str, str]:
+    """Write the VDB file and/or mesh of one frame.
+
+    Parameters
+    ----------
+    out : Path
+        The cache folder.
+    frame : int
+    positions, velocities : (n, 3) float32 arrays
+        m and m/s.
+    density : (n,) float32 array
+        kg/m^3.
+    ids : (n,) int32 array
+    settings : ExportSettings
+
+    Returns
+    -------
+    dict
+        Output kind ("vdb", "mesh") -> file name relative to ``out``.
+
+    Raises
+    ------
+    WeirError
+        Naming the file that could not be written.
+    """
+    written: dict[str, str] = {}
+    if not settings.any:
+        return written
+    vdb = _vdb()
+    positions = np.ascontiguousarray(positions, np.float32)
+    velocities = np.ascontiguousarray(velocities, np.float32)
+    density = np.ascontiguousarray(density, np.float32)
+    ids = np.ascontiguousarray(ids, np.int32)
+    r = settings.particle_radius
+    voxel = settings.voxel_size or vdb.default_voxel_size(r)
+    if settings.vdb:
+        _mkdir(out / VDB_DIR)
+        name = vdb_name(frame)
+        metadata = {"creator": f"weir {__version__}", "frame": frame, "fps": settings.fps,
+                    "units": "meters", "up_axis": "Z"}
+        _guard(out / name, vdb.write_vdb, out / name, positions, velocities, density, ids, r,
+               voxel, metadata)
+        written["vdb"] = name
+    if settings.mesh:
+        _mkdir(out / MESH_DIR)
+        name = mesh_name(frame, settings.mesh_format)
+        _guard(out / name, vdb.write_surface_mesh, out / name, positions, velocities, r, voxel)
+        written["mesh"] = name
+    return written
+
+
+def _guard(path: Path, write, *args) -> None:
+    """Call a writer; an OSError it lets through becomes a WeirError naming ``path``."""
+    try:
+        write(*args)
+    except OSError as e:
+        raise WeirError(f"cannot write {path}: {e.strerror or e}") from e
+
+
+def export_frame(out: Path, frame: int, settings: ExportSettings) -> dict[str, str]:
+    """Export one frame of a cache from its PLY file (``export_arrays``).
+
+    Raises
+    ------
+    WeirError
+        Naming the PLY file that cannot be read or the file that cannot be written.
+    """
+    from .ply import read_ply
+
+    path = out / FRAME_NAME.format(frame)
+    try:
+        v = read_ply(path)
+    except OSError as e:
+        raise WeirError(f"cannot read {path}: {e.strerror or e}") from e
+    try:
+        positions = np.stack([v["x"], v["y"], v["z"]], axis=1)
+        velocities = np.stack([v["vx"], v["vy"], v["vz"]], axis=1)
+        density, ids = v["density"], v["id"]
+    except KeyError as e:
+        raise WeirError(f"{path}: not a Weir particle frame (no property {e})") from None
+    return export_arrays(out, frame, positions, velocities, density, ids, settings)
+
+
+def parse_frames(text: str | None, available: list[int]) -> list[int]:
+    """The frames of ``available`` that ``text`` selects.
+
+    ``text`` is ``A:B`` (A to B, both included), ``A:`` (from A), ``:B`` (up
+    to B), ``N`` (one frame) or None (all).
+
+    Raises
+    ------
+    WeirError
+        For text of another form, a range with A > B, or a range holding no
+        frame of the cache.
+    """
+    if text is None:
+        return list(available)
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            lo = hi = int(parts[0])
+        elif len(parts) == 2:
+            lo = int(parts[0]) if parts[0].strip() else min(available, default=1)
+            hi = int(parts[1]) if parts[1].strip() else max(available, default=0)
+        else:
+            raise ValueError
+    except ValueError:
+        raise WeirError(f"--frames {text!r}: expected A:B, A:, :B or N (frame numbers, "
+                        "both ends included)") from None
+    if lo > hi:
+        raise WeirError(f"--frames {text!r}: the first frame {lo} is after the last {hi}")
+    chosen = [f for f in available if lo <= f <= hi]
+    if not chosen:
+        span = f"{min(available)}..{max(available)}" if available else "none"
+        raise WeirError(f"--frames {text!r}: the cache has no frame in that range "
+                        f"(frames {span})")
+    return chosen
+
+
+def read_manifest(cache: Path) -> dict[str, Any]:
+    """The manifest of a cache folder.
+
+    Raises
+    ------
+    WeirError
+        If the folder or its manifest is missing or unreadable.
+    """
+    path = cache / MANIFEST_NAME
+    if not cache.is_dir():
+        raise WeirError(f"{cache}: no such cache folder")
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise WeirError(f"{cache}: not a Weir cache (no {MANIFEST_NAME})") from None
+    except (OSError, ValueError) as e:
+        raise WeirError(f"cannot read {path}: {e}") from e
+    if not isinstance(manifest, dict) or "frames" not in manifest:
+        raise WeirError(f"{path}: not a Weir manifest (no 'frames')")
+    return manifest
+
+
+def write_manifest(cache: Path, manifest: dict[str, Any]) -> None:
+    """Write ``manifest.json`` atomically; a WeirError names it if that fails."""
+    path = cache / MANIFEST_NAME
+    text = json.dumps(manifest, indent=2, allow_nan=False)
+    try:
+        write_atomic(path, (text + "\n").encode("utf-8"))
+    except OSError as e:
+        raise WeirError(f"cannot write {path}: {e.strerror or e}") from e
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What ``export_cache`` did.
+
+    Attributes
+    ----------
+    frames : tuple of int
+        Frames exported without error.
+    failures : tuple of (int, str)
+        Frame and message of each frame that failed.
+    seconds : float
+    """
+
+    frames: tuple[int, ...]
+    failures: tuple[tuple[int, str], ...]
+    seconds: float
+
+
+def export_cache(cache: str | Path, vdb: bool = False, mesh: bool = False,
+                 frames: str | None = None, voxel_size: float | None = None,
+                 mesh_format: str | None = None, workers: int | None = None,
+                 progress: bool = True) -> ExportReport:
+    """Build VDB files and/or meshes from the PLY frames of a cache.
+
+    Parameters
+    ----------
+    cache : str or Path
+        A bake's output folder (PLY frames and ``manifest.json``).
+    vdb, mesh : bool
+        What to build; at least one.
+    frames : str, optional
+        A range for ``parse_frames``; default all frames of the manifest.
+    voxel_size : float, optional
+        m; default the bake's ``[output] voxel_size`` (0 = from the radius).
+    mesh_format : str, optional
+        "ply" or "obj"; default the bake's ``[output] mesh_format``.
+    workers : int, optional
+        Processes, default ``os.cpu_count()``; 1 runs in this process.
+    progress : bool
+        Print "frame i/N" with the ETA on stderr.
+
+    Raises
+    ------
+    WeirError
+        For a bad cache folder or frame range; after the others complete, if
+        any frame failed (the message lists each frame and path).
+    """
+    cache = Path(cache)
+    if not (vdb or mesh):
+        raise WeirError("nothing to export: give --vdb and/or --mesh")
+    manifest = read_manifest(cache)
+    params = manifest.get("parameters") or {}
+    sim, output = params.get("simulation", {}), params.get("output", {})
+    if "particle_radius" not in sim:
+        raise WeirError(f"{cache / MANIFEST_NAME}: no [simulation] particle_radius")
+    settings = ExportSettings(
+        vdb=vdb, mesh=mesh, mesh_format=mesh_format or output.get("mesh_format", "ply"),
+        particle_radius=sim["particle_radius"],
+        voxel_size=output.get("voxel_size", 0.0) if voxel_size is None else voxel_size,
+        fps=sim.get("fps", 24.0))
+    if settings.mesh_format not in MESH_FORMATS:
+        raise WeirError(f"mesh format {settings.mesh_format!r}: expected one of "
+                        f"{', '.join(MESH_FORMATS)}")
+    if settings.voxel_size < 0:
+        raise WeirError(f"voxel size {settings.voxel_size:g}: must be >= 0")
+    chosen = parse_frames(frames, sorted(int(f) for f in manifest["frames"]))
+    missing = [f for f in chosen if not (cache / FRAME_NAME.format(f)).is_file()]
+    if len(missing) == len(chosen):
+        raise WeirError(f"{cache}: none of the chosen frames has its particle file "
+                        f"({FRAME_NAME.format(chosen[0])} ...)")
+    check_export()  # fail once, here, rather than once per frame
+    start = time.perf_counter()
+    done, failures = _run(cache, chosen, settings, workers or os.cpu_count() or 1,
+                          progress, start)
+    outputs = manifest.setdefault("outputs", {})
+    for frame, written in done.items():
+        outputs.setdefault(str(frame), {}).update(written)
+    manifest["export"] = {"status": "failed" if failures else "complete",
+                          "frames": sorted(done), "failures": [
+                              {"frame": f, "message": m} for f, m in failures]}
+    write_manifest(cache, manifest)
+    report = ExportReport(tuple(sorted(done)), tuple(failures), time.perf_counter() - start)
+    if failures:
+        lines = "; ".join(f"frame {f}: {m}" for f, m in failures)
+        raise WeirError(f"{len(failures)} of {len(chosen)} frames failed to export ({lines}); "
+                        f"the other {len(done)} were written")
+    return report
+
+
+def _run(cache: Path, chosen: list[int], settings: ExportSettings, workers: int,
+         progress: bool, start: float
+         ) -> tuple[dict[int, dict[str, str]], list[tuple[int, str]]]:
+    done: dict[int, dict[str, str]] = {}
+    failures: list[tuple[int, str]] = []
+
+    def record(frame: int, result=None, error: BaseException | None = None) -> None:
+        if error is None:
+            done[frame] = result
+        else:
+            message = (str(error) if isinstance(error, WeirError)
+                       else f"{type(error).__name__}: {error}")
+            failures.append((frame, message))
+        _progress(progress, len(done) + len(failures), len(chosen), frame, start)
+
+    if workers == 1:
+        for frame in chosen:
+            try:
+                record(frame, export_frame(cache, frame, settings))
+            except Exception as e:  # reported with its frame; the others go on
+                record(frame, error=e)
+        return done, sorted(failures)
+    context = multiprocessing.get_context(START_METHOD)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=min(workers, len(chosen)),
+                                                mp_context=context) as pool:
+        futures = {pool.submit(export_frame, cache, f, settings): f for f in chosen}
+        for future in concurrent.futures.as_completed(futures):
+            frame = futures[future]
+            error = future.exception()
+            record(frame, None if error else future.result(), error)
+    return done, sorted(failures)
+
+
+def _progress(enabled: bool, i: int, n: int, frame: int, start: float) -> None:
+    if not enabled:
+        return
+    elapsed = time.perf_counter() - start
+    eta = elapsed / i * (n - i) if i else float("nan")
+    s = int(round(eta)) if eta == eta else None
+    clock = "?" if s is None else f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+    print(f"export frame {i}/{n} (frame {frame}) | {elapsed:.1f} s | ETA {clock}",
+          file=sys.stderr, flush=True)
+
+
+__all__ = ["ExportSettings", "ExportReport", "export_arrays", "export_frame", "export_cache",
+           "parse_frames", "read_manifest", "write_manifest", "vdb_name", "mesh_name"]

@@ -1,0 +1,167 @@
+"""Resume snapshots: the solver's state after a frame, saved atomically.
+
+A snapshot ``state/state_NNNN.npz`` holds what the next step reads: the
+particle arrays in their current order (the C core's stable z-order sort
+depends on it, and the next step's non-pressure forces read the previous
+step's pressure), the frame number, the step count, the statistics so far
+and the hash of the scene. It is written into memory first, then with
+``weir.atomic.write_atomic``; the previous snapshot is deleted only once the
+new one is in place, so a crash at any moment leaves a complete one.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import re
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .atomic import write_atomic
+from .errors import WeirError
+
+STATE_DIR = "state"
+STATE_NAME = "state_{:04d}.npz"
+_STATE_FILE = re.compile(r"state_(\d{4,})\.npz")
+_ARRAYS = ("pos", "vel", "density", "pressure", "ids")
+#: Scene keys that may differ between an interrupted bake and its resume:
+#: what is written, not what is simulated; frames may grow; threads are
+#: checked apart so that the message can say so; the [resolution.NAME]
+#: tables (the one applied is in [simulation] already).
+_FREE_KEYS = {"output": None, "resolution": None, "simulation": ("frames", "threads")}
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A saved solver state.
+
+    Attributes
+    ----------
+    frame : int
+        The last frame simulated before the snapshot (1-based; 0 for the
+        initial state, saved when a bake starts).
+    steps : int
+        Solver steps done so far.
+    pos, vel : (3, n) float32 arrays
+        m and m/s, in the solver's order.
+    density, pressure : (n,) float32 arrays
+        kg/m^3 and Pa.
+    ids : (n,) int32 array
+    stats : list of dict
+        ``FrameStats.to_json()`` of frames 1 .. frame.
+    scene_hash : str
+    threads : int
+        ``[simulation] threads`` of the bake.
+    """
+
+    frame: int
+    steps: int
+    pos: np.ndarray
+    vel: np.ndarray
+    density: np.ndarray
+    pressure: np.ndarray
+    ids: np.ndarray
+    stats: list[dict[str, Any]]
+    scene_hash: str
+    threads: int
+
+
+def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
+    """``Scene.to_dict()`` without the keys that a resume may change."""
+    out = {}
+    for table, value in parameters.items():
+        free = _FREE_KEYS.get(table, ())
+        if free is None:
+            continue
+        out[table] = ({k: v for k, v in value.items() if k not in free}
+                      if isinstance(value, dict) else value)
+    return out
+
+
+def scene_hash(parameters: dict[str, Any]) -> str:
+    """SHA-256 of the simulated parameters (``Scene.to_dict()``), as hex."""
+    text = json.dumps(simulated_parameters(parameters), sort_keys=True, default=list)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """``[table] key`` names whose simulated values differ between two ``to_dict()``s."""
+    a, b = simulated_parameters(old), simulated_parameters(new)
+    # JSON round trip: tuples and lists compare equal.
+    a, b = json.loads(json.dumps(a, default=list)), json.loads(json.dumps(b, default=list))
+    names = []
+    for table in sorted(set(a) | set(b)):
+        x, y = a.get(table), b.get(table)
+        if isinstance(x, dict) and isinstance(y, dict):
+            names += [f"[{table}] {k}" for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
+        elif x != y:
+            names.append(f"[{table}]")
+    return names
+
+
+def save(out: Path, snapshot: Snapshot) -> Path:
+    """Write ``snapshot`` to ``out/state/state_NNNN.npz`` atomically, then
+    delete the older snapshots. Returns the path.
+
+    Raises
+    ------
+    WeirError
+        Naming the file, if it cannot be written.
+    """
+    folder = out / STATE_DIR
+    path = folder / STATE_NAME.format(snapshot.frame)
+    buffer = io.BytesIO()
+    meta = {"frame": snapshot.frame, "steps": snapshot.steps, "stats": snapshot.stats,
+            "scene_hash": snapshot.scene_hash, "threads": snapshot.threads}
+    text = json.dumps(meta, allow_nan=False).encode("utf-8")
+    np.savez(buffer, meta=np.frombuffer(text, np.uint8),
+             **{name: getattr(snapshot, name) for name in _ARRAYS})
+    try:
+        folder.mkdir(exist_ok=True)
+        write_atomic(path, buffer.getvalue())
+    except OSError as e:
+        raise WeirError(f"cannot write {path}: {e.strerror or e}") from e
+    for frame, old in _snapshots(folder):
+        if frame != snapshot.frame:
+            old.unlink(missing_ok=True)
+    return path
+
+
+def latest(out: Path) -> Snapshot | None:
+    """The newest readable snapshot in ``out/state``, or None if there is none."""
+    for _, path in reversed(_snapshots(out / STATE_DIR)):
+        try:
+            return load(path)
+        except WeirError:
+            continue
+    return None
+
+
+def load(path: Path) -> Snapshot:
+    """Read a snapshot written by ``save``.
+
+    Raises
+    ------
+    WeirError
+        If the file is missing or damaged.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(data["meta"].tobytes().decode("utf-8"))
+            arrays = {name: np.ascontiguousarray(data[name]) for name in _ARRAYS}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        raise WeirError(f"cannot read the resume state {path}: {e}") from e
+    return Snapshot(frame=meta["frame"], steps=meta["steps"], stats=meta["stats"],
+                    scene_hash=meta["scene_hash"], threads=meta["threads"], **arrays)
+
+
+def _snapshots(folder: Path) -> list[tuple[int, Path]]:
+    if not folder.is_dir():
+        return []
+    found = [(int(m.group(1)), p) for p in folder.iterdir()
+             if (m := _STATE_FILE.fullmatch(p.name))]
+    return sorted(found)

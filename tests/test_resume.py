@@ -1,0 +1,246 @@
+"""``weir bake --resume``: a bake stopped by SIGKILL or Ctrl-C and resumed
+writes the same bytes as an uninterrupted bake with the same thread count;
+resuming a complete bake, a changed scene or a folder without state."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import toml_dumps, weir_command, weir_env
+from weir import state
+from weir.bake import bake
+from weir.errors import WeirError
+from weir.scene import load_scene
+
+FRAMES = 8
+#: 20 x 10 x 12 = 2,400 particles at r = 0.025 m, 10 steps per frame.
+SCENE = {
+    "simulation": {"particle_radius": 0.025, "time_step": 0.002, "fps": 50,
+                   "frames": FRAMES},
+    "container": {"min": [0.0, 0.0, 0.0], "max": [1.6, 0.5, 0.8]},
+    "fluid_box": [{"min": [0.0, 0.0, 0.0], "max": [1.0, 0.5, 0.6]}],
+}
+THREADS = "2"
+
+
+def names(out: Path) -> list[str]:
+    return sorted(p.name for p in out.glob("frame_*.ply"))
+
+
+def manifest(out: Path) -> dict:
+    return json.loads((out / "manifest.json").read_text())
+
+
+def run(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(weir_command() + [str(a) for a in args], env=weir_env(),
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("scene") / "scene.toml"
+    path.write_text(toml_dumps(SCENE))
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(scene_file, tmp_path_factory) -> Path:
+    """An uninterrupted bake."""
+    out = tmp_path_factory.mktemp("reference") / "bake"
+    result = run("bake", scene_file, "--out", out, "--threads", THREADS, "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert names(out) == [f"frame_{f:04d}.ply" for f in range(1, FRAMES + 1)]
+    return out
+
+
+def interrupt(scene_file: Path, out: Path, sig: int) -> subprocess.Popen:
+    """Start a bake, wait for frame 3, send ``sig``, wait for the process to end."""
+    proc = subprocess.Popen(weir_command() + ["bake", str(scene_file), "--out", str(out),
+                                              "--threads", THREADS, "--quiet"],
+                            env=weir_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                        signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "frame_0003.ply").exists():
+            assert proc.poll() is None, proc.communicate()[1]
+            assert time.monotonic() < deadline, "frame 3 never appeared"
+            time.sleep(0.002)
+        proc.send_signal(sig)
+        proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc
+
+
+def assert_identical(out: Path, reference: Path) -> None:
+    assert names(out) == names(reference)
+    for name in names(reference):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    m = manifest(out)
+    assert m["status"] == "complete"
+    assert m["frames"] == list(range(1, FRAMES + 1))
+    assert len(m["frame_stats"]) == FRAMES
+    assert [s["frame"] for s in m["frame_stats"]] == m["frames"]
+    assert m["files"] == names(reference)
+    assert [p.name for p in (out / "state").iterdir()] == [f"state_{FRAMES:04d}.npz"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["kill-9", "ctrl-c"])
+def test_resume_is_identical_to_an_uninterrupted_bake(sig, scene_file, reference, tmp_path):
+    out = tmp_path / "bake"
+    proc = interrupt(scene_file, out, sig)
+    done = len(names(out))
+    if proc.returncode == 0 and done == FRAMES:
+        pytest.skip("the bake finished before the signal arrived")
+    assert proc.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
+    assert 3 <= done, "the bake stopped before frame 3"
+    if sig == signal.SIGINT:
+        assert manifest(out)["status"] == "interrupted"
+    result = run("bake", scene_file, "--out", out, "--threads", THREADS, "--resume")
+    assert result.returncode == 0, result.stderr
+    assert "resuming at frame " in result.stderr
+    assert_identical(out, reference)
+    assert manifest(out)["resumed"][0]["from_frame"] >= 2
+
+
+def test_resume_from_an_older_snapshot_rewrites_the_later_frames(scene_file, reference,
+                                                                 tmp_path):
+    # A crash between a frame's file and its snapshot leaves the snapshot
+    # older than the last frame: resume simulates those frames again.
+    out = tmp_path / "bake"
+    scene = load_scene(scene_file)
+    bake(scene, out, frames=5, threads=int(THREADS), progress=False)
+    bake(scene, tmp_path / "three", frames=3, threads=int(THREADS), progress=False)
+    (out / "state" / "state_0005.npz").unlink()
+    (tmp_path / "three" / "state" / "state_0003.npz").rename(out / "state" / "state_0003.npz")
+    (out / "frame_0005.ply").write_bytes(b"garbage")
+    result = bake(scene, out, threads=int(THREADS), progress=False, resume=True)
+    assert result.status == "complete"
+    assert_identical(out, reference)
+
+
+def test_resume_when_the_manifest_is_older_than_the_snapshot(scene_file, reference, tmp_path):
+    # A crash between the snapshot and the manifest: the manifest lacks frame 3.
+    out = tmp_path / "bake"
+    bake(load_scene(scene_file), out, frames=3, threads=int(THREADS), progress=False)
+    m = manifest(out)
+    m.update(status="running", frames=[1, 2], files=m["files"][:2],
+             frame_stats=m["frame_stats"][:2])
+    del m["outputs"]["3"]
+    (out / "manifest.json").write_text(json.dumps(m))
+    assert bake(load_scene(scene_file), out, threads=int(THREADS), progress=False,
+                resume=True).status == "complete"
+    assert_identical(out, reference)
+    assert manifest(out)["outputs"]["3"] == {"particles": "frame_0003.ply"}
+
+
+def test_state_every_resumes_from_the_last_snapshot(scene_file, reference, tmp_path,
+                                                     monkeypatch):
+    import weir.bake
+
+    scene = load_scene(scene_file, overrides={"output": {"state_every": 3}})
+    out = tmp_path / "bake"
+    real = weir.bake.write_ply
+
+    def stop_at_frame_6(path, *args, **kwargs):
+        if Path(path).name == "frame_0006.ply":
+            raise KeyboardInterrupt
+        real(path, *args, **kwargs)
+
+    monkeypatch.setattr(weir.bake, "write_ply", stop_at_frame_6)
+    assert bake(scene, out, threads=int(THREADS), progress=False).status == "interrupted"
+    assert names(out)[-1] == "frame_0005.ply"
+    assert [p.name for p in (out / "state").iterdir()] == ["state_0003.npz"]
+    monkeypatch.setattr(weir.bake, "write_ply", real)
+    result = bake(scene, out, threads=int(THREADS), progress=False, resume=True)
+    assert result.status == "complete"
+    assert_identical(out, reference)
+
+
+def test_snapshot_round_trip_keeps_the_order(tmp_path):
+    rng = np.random.default_rng(3)
+    n = 7
+    snap = state.Snapshot(frame=4, steps=40, pos=rng.random((3, n), dtype=np.float32),
+                          vel=rng.random((3, n), dtype=np.float32),
+                          density=rng.random(n, dtype=np.float32),
+                          pressure=rng.random(n, dtype=np.float32),
+                          ids=rng.permutation(n).astype(np.int32),
+                          stats=[{"frame": 1}], scene_hash="abc", threads=2)
+    state.save(tmp_path, snap)
+    state.save(tmp_path, state.Snapshot(**{**snap.__dict__, "frame": 5}))
+    assert [p.name for p in (tmp_path / "state").iterdir()] == ["state_0005.npz"]
+    back = state.latest(tmp_path)
+    assert back.frame == 5 and back.steps == 40 and back.threads == 2
+    for name in ("pos", "vel", "density", "pressure", "ids"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(snap, name))
+        assert getattr(back, name).dtype == getattr(snap, name).dtype
+    assert sorted(p.name for p in (tmp_path / "state").glob(".*")) == []
+
+
+def test_resume_of_a_complete_bake_does_nothing(scene_file, tmp_path):
+    out = tmp_path / "bake"
+    assert run("bake", scene_file, "--out", out, "--frames", "2", "--threads", THREADS,
+               "-q").returncode == 0
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    result = run("bake", scene_file, "--out", out, "--frames", "2", "--threads", THREADS,
+                 "--resume")
+    assert result.returncode == 0, result.stderr
+    assert "already complete (2 frames): nothing to resume" in result.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+
+def test_resume_with_a_changed_scene_says_what_differs(scene_file, tmp_path):
+    out = tmp_path / "bake"
+    assert run("bake", scene_file, "--out", out, "--frames", "2", "--threads", THREADS,
+               "-q").returncode == 0
+    changed = tmp_path / "changed.toml"
+    changed.write_text(scene_file.read_text().replace("time_step = 0.002", "time_step = 0.001"))
+    result = run("bake", changed, "--out", out, "--frames", "4", "--threads", THREADS,
+                 "--resume")
+    assert result.returncode == 2
+    line = result.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in result.stderr
+    assert line.startswith(f"weir: error: cannot resume the bake in {out}: the scene differs")
+    assert "[simulation] time_step" in line
+    result = run("bake", scene_file, "--out", out, "--frames", "4", "--threads", "1",
+                 "--resume")
+    assert result.returncode == 2
+    assert "it ran with threads = 2 and this run asks for threads = 1" in result.stderr
+    assert names(out) == ["frame_0001.ply", "frame_0002.ply"]
+
+
+def test_resume_without_state_is_an_error(scene_file, tmp_path):
+    out = tmp_path / "empty"
+    result = run("bake", scene_file, "--out", out, "--resume")
+    assert result.returncode == 2
+    assert f"cannot resume: {out} holds no bake (no manifest.json)" in result.stderr
+    assert not out.exists() or not any(out.iterdir())
+    assert run("bake", scene_file, "--out", out, "--frames", "1", "-q").returncode == 0
+    for p in (out / "state").iterdir():
+        p.unlink()
+    with pytest.raises(WeirError, match="holds no resume state"):
+        bake(load_scene(scene_file), out, progress=False, resume=True)
+
+
+def test_a_new_bake_replaces_state_vdb_and_mesh(scene_file, tmp_path):
+    out = tmp_path / "bake"
+    bake(load_scene(scene_file), out, frames=2, progress=False)
+    for folder in ("vdb", "mesh"):
+        (out / folder).mkdir()
+        (out / folder / "frame_0009.x").write_text("old")
+    (out / "state" / "state_0099.npz").write_text("old")
+    (out / "notes.txt").write_text("mine")
+    bake(load_scene(scene_file), out, frames=1, progress=False)
+    assert not (out / "vdb").exists() and not (out / "mesh").exists()
+    assert [p.name for p in (out / "state").iterdir()] == ["state_0001.npz"]
+    assert (out / "notes.txt").read_text() == "mine"
+    assert names(out) == ["frame_0001.ply"]
