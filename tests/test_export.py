@@ -53,14 +53,24 @@ def _fake_write_mesh(path, positions, velocities, radius, voxel_size):
     weir.atomic.write_atomic(path, Path(path).suffix.encode() + positions.tobytes())
 
 
+def _fake_write_frame(vdb_path, mesh_path, positions, velocities, density, ids, radius,
+                      voxel_size, metadata):
+    if vdb_path is not None:
+        _fake_write_vdb(vdb_path, positions, velocities, density, ids, radius, voxel_size,
+                        metadata)
+    if mesh_path is not None:
+        _fake_write_mesh(mesh_path, positions, velocities, radius, voxel_size)
+
+
 @pytest.fixture
 def fake_vdb(monkeypatch) -> types.ModuleType:
-    """A stand-in ``weir.vdb`` with the real one's three functions."""
+    """A stand-in ``weir.vdb`` with the real one's functions."""
     import weir.atomic
 
     fake = types.ModuleType("weir.vdb")
     fake.write_vdb = _fake_write_vdb
     fake.write_surface_mesh = _fake_write_mesh
+    fake.write_frame = _fake_write_frame
     fake.default_voxel_size = lambda radius: 0.5 * radius
     monkeypatch.setitem(sys.modules, "weir.vdb", fake)
     monkeypatch.setattr(weir, "vdb", fake, raising=False)

@@ -146,19 +146,20 @@ def export_arrays(out: Path, frame: int, positions: np.ndarray, velocities: np.n
     ids = np.ascontiguousarray(ids, np.int32)
     r = settings.particle_radius
     voxel = settings.voxel_size or vdb.default_voxel_size(r)
+    vdb_path = mesh_path = None
     if settings.vdb:
         _mkdir(out / VDB_DIR)
-        name = vdb_name(frame)
-        metadata = {"creator": f"weir {__version__}", "frame": frame, "fps": settings.fps,
-                    "units": "meters", "up_axis": "Z"}
-        _guard(out / name, vdb.write_vdb, out / name, positions, velocities, density, ids, r,
-               voxel, metadata)
-        written["vdb"] = name
+        written["vdb"] = vdb_name(frame)
+        vdb_path = out / written["vdb"]
     if settings.mesh:
         _mkdir(out / MESH_DIR)
-        name = mesh_name(frame, settings.mesh_format)
-        _guard(out / name, vdb.write_surface_mesh, out / name, positions, velocities, r, voxel)
-        written["mesh"] = name
+        written["mesh"] = mesh_name(frame, settings.mesh_format)
+        mesh_path = out / written["mesh"]
+    metadata = {"creator": f"weir {__version__}", "frame": frame, "fps": settings.fps,
+                "units": "meters", "up_axis": "Z"}
+    # one call builds the surface once for both files (most of the export time)
+    _guard(vdb_path or mesh_path, vdb.write_frame, vdb_path, mesh_path, positions, velocities,
+           density, ids, r, voxel, metadata)
     return written
 
 
