@@ -132,14 +132,27 @@ def weir_command(script: bool = False) -> list[str]:
     return [sys.executable, "-m", "weir"]
 
 
+def run_command(*args: str | Path, script: bool = False,
+                timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run the command line in a subprocess; returns the CompletedProcess (text output)."""
+    return subprocess.run(weir_command(script) + [str(a) for a in args], env=weir_env(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def frame_names(out: Path) -> list[str]:
+    """The particle frame files of a bake folder, sorted."""
+    return sorted(p.name for p in out.glob("frame_*.ply"))
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """A bake folder's manifest.json."""
+    return json.loads((out / "manifest.json").read_text())
+
+
 @pytest.fixture
 def run_weir() -> Callable[..., subprocess.CompletedProcess]:
-    """Run the command line in a subprocess; returns the CompletedProcess (text output)."""
-    def run(*args: str | Path, script: bool = False,
-            timeout: float = 120) -> subprocess.CompletedProcess:
-        return subprocess.run(weir_command(script) + [str(a) for a in args], env=weir_env(),
-                              capture_output=True, text=True, timeout=timeout)
-    return run
+    """``run_command`` as a fixture."""
+    return run_command
 
 
 @pytest.fixture

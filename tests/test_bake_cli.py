@@ -7,7 +7,6 @@ particles; frames are read back with ``plyfile``.
 from __future__ import annotations
 
 import io
-import json
 import signal
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import plyfile
 import pytest
 
 from conftest import ROOT, SMALL_SCENE_PARTICLES, weir_command
+from conftest import read_manifest as manifest
 from weir import __version__, cli
 from weir.bake import PHASES, Progress, bake
 from weir.ply import PARTICLE_DTYPE, particle_vertices, read_ply, write_ply
@@ -30,9 +30,6 @@ SCRIPT = Path(weir_command(script=True)[0])
 def frame_names(out: Path) -> list[str]:
     return sorted(p.name for p in out.glob("frame_*.ply"))
 
-
-def manifest(out: Path) -> dict:
-    return json.loads((out / "manifest.json").read_text())
 
 
 def check_frame(path: Path, n: int, box_max=(0.6, 0.3, 0.5)) -> plyfile.PlyData:

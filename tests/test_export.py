@@ -22,6 +22,7 @@ import pytest
 import weir
 import weir.export
 from conftest import weir_command, weir_env
+from conftest import read_manifest as manifest
 from weir.bake import bake
 from weir.errors import WeirError
 from weir.export import export_cache, parse_frames
@@ -32,9 +33,6 @@ FRAMES = 4
 #: and library versions (4 + 8 bytes) and the grid-offsets flag (1 byte).
 VDB_UUID = slice(21, 57)
 
-
-def manifest(out: Path) -> dict:
-    return json.loads((out / "manifest.json").read_text())
 
 
 def _fake_write_vdb(path, positions, velocities, density, ids, radius, voxel_size, metadata):

@@ -21,26 +21,13 @@ import pytest
 import weir.export
 import weir.ply
 import weir.state
-from conftest import weir_command, weir_env
+from conftest import frame_names as names, read_manifest as manifest, run_command as run
 from weir.bake import bake
 from weir.errors import WeirError
 from weir.ply import read_ply
 from weir.scene import load_scene
 
 THREADS = 1
-
-
-def names(out: Path) -> list[str]:
-    return sorted(p.name for p in out.glob("frame_*.ply"))
-
-
-def manifest(out: Path) -> dict:
-    return json.loads((out / "manifest.json").read_text())
-
-
-def run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(weir_command() + [str(a) for a in args], env=weir_env(),
-                          capture_output=True, text=True, timeout=120)
 
 
 def assert_frames_match(out: Path, reference: Path) -> None:

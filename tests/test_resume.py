@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import toml_dumps, weir_command, weir_env
+from conftest import frame_names as names, read_manifest as manifest, run_command as run
 from weir import state
 from weir.bake import bake
 from weir.errors import WeirError
@@ -27,19 +28,6 @@ SCENE = {
     "fluid_box": [{"min": [0.0, 0.0, 0.0], "max": [1.0, 0.5, 0.6]}],
 }
 THREADS = "2"
-
-
-def names(out: Path) -> list[str]:
-    return sorted(p.name for p in out.glob("frame_*.ply"))
-
-
-def manifest(out: Path) -> dict:
-    return json.loads((out / "manifest.json").read_text())
-
-
-def run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(weir_command() + [str(a) for a in args], env=weir_env(),
-                          capture_output=True, text=True, timeout=120)
 
 
 @pytest.fixture(scope="module")
