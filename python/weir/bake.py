@@ -185,8 +185,7 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
     else:
         solver, snapshot, old = _new_solver(core, scene), None, None
         out = _prepare_output(out)
-    job = _Bake(scene, solver, out, core.WeirError,
-                Progress(enabled=progress), cancel or threading.Event())
+    job = _Bake(scene, solver, out, Progress(enabled=progress), cancel or threading.Event())
     if snapshot is not None:
         job.restore(snapshot, old)
     with _sigint_sets(job.stop):
@@ -225,12 +224,7 @@ def _restored_solver(core, scene: Scene, snapshot: state.Snapshot):
     if snapshot.ids.shape[0] != scene.particle_count:
         raise WeirError(f"cannot resume: the state holds {snapshot.ids.shape[0]:,} particles "
                         f"and the scene {scene.particle_count:,}")
-    boundary = _boundary(scene) if scene.obstacles else None
-    try:
-        solver = core.Solver(scene.solver_params(), snapshot.pos.T, snapshot.vel.T,
-                             ids=snapshot.ids, boundary=boundary)
-    except core.WeirError as e:
-        raise SimulationError(f"cannot create the solver: {e}") from e
+    solver = _solver(core, scene, snapshot.pos.T, snapshot.vel.T, snapshot.ids)
     solver.density[:] = snapshot.density
     solver.pressure[:] = snapshot.pressure
     return solver
@@ -246,11 +240,16 @@ def _import_core():
 
 
 def _new_solver(core, scene: Scene):
-    positions, velocities = scene.fluid_particles()
+    return _solver(core, scene, *scene.fluid_particles())
+
+
+def _solver(core, scene: Scene, positions, velocities, ids=None):
+    """A solver of the scene's parameters and obstacles for these particles."""
     boundary = _boundary(scene) if scene.obstacles else None
     try:
-        return core.Solver(scene.solver_params(), positions, velocities, boundary=boundary)
-    except core.WeirError as e:
+        return core.Solver(scene.solver_params(), positions, velocities, ids=ids,
+                           boundary=boundary)
+    except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
 
 
@@ -331,10 +330,10 @@ def _sigint_sets(stop: threading.Event) -> Iterator[None]:
 class _Bake:
     """The state of one bake: the solver, the frames written, the statistics."""
 
-    def __init__(self, scene: Scene, solver, out: Path, core_error: type,
-                 progress: Progress, stop: threading.Event):
+    def __init__(self, scene: Scene, solver, out: Path, progress: Progress,
+                 stop: threading.Event):
         self.scene, self.solver, self.out = scene, solver, out
-        self.core_error, self.progress, self.stop = core_error, progress, stop
+        self.progress, self.stop = progress, stop
         p = solver.params
         self.limit = MAX_SUPPORT_FRACTION * p.support_radius / p.time_step
         self.frames: list[int] = []
@@ -440,7 +439,7 @@ class _Bake:
         self.steps += 1
         try:
             st = self.solver.step()
-        except self.core_error as e:
+        except WeirError as e:
             raise SimulationError(f"the solver failed at frame {frame} (step {self.steps}): "
                                   f"{e}") from e
         self.threads_used = st.threads

@@ -50,6 +50,20 @@ def _length(text: str) -> float:
     return value
 
 
+def scene_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of every command that bakes a scene: SCENE, --out, --frames,
+    --threads and --resolution."""
+    parser.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--frames", type=_count(1), metavar="N",
+                        help="frames to bake (overrides [simulation] frames)")
+    parser.add_argument("--threads", type=_count(0), metavar="T",
+                        help="threads, 0 = all cores (overrides [simulation] threads)")
+    parser.add_argument("--resolution", metavar="NAME",
+                        help="apply the scene's [resolution.NAME] table to [simulation], "
+                        "e.g. --resolution paper")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="weir", description="Weir: a PCISPH particle liquid simulator.")
     parser.add_argument("--version", action="version", version=f"weir {__version__}")
@@ -57,15 +71,7 @@ def _parser() -> argparse.ArgumentParser:
     bake = commands.add_parser("bake", help="simulate a scene into PLY frames",
                                description="Bake SCENE into DIR/frame_0001.ply ... and "
                                "DIR/manifest.json.")
-    bake.add_argument("scene", metavar="SCENE.toml", help="scene file")
-    bake.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    bake.add_argument("--frames", type=_count(1), metavar="N",
-                      help="frames to bake (overrides [simulation] frames)")
-    bake.add_argument("--threads", type=_count(0), metavar="T",
-                      help="threads, 0 = all cores (overrides [simulation] threads)")
-    bake.add_argument("--resolution", metavar="NAME",
-                      help="apply the scene's [resolution.NAME] table to [simulation], "
-                      "e.g. --resolution paper")
+    scene_arguments(bake)
     bake.add_argument("--vdb", action="store_true",
                       help="also write vdb/frame_NNNN.vdb (sets [output] vdb = true)")
     bake.add_argument("--mesh", action="store_true",

@@ -631,21 +631,14 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``compare`` subcommand to ``subparsers`` (of ``weir.cli``'s parser)."""
-    from .cli import _count as count
+    from .cli import scene_arguments
 
     p = subparsers.add_parser(
         "compare", help="bake a scene with both boundary methods and write a report",
         description="Bake SCENE with the paper's boundary method (nie) and the Ihmsen et al. "
         "2010 baseline (ihmsen), under each obstacle sampling, into DIR/<method>-<sampling>/, "
         "and write DIR/report.md with PNG plots.")
-    p.add_argument("scene", metavar="SCENE.toml", help="scene file")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--frames", type=count(1), metavar="N",
-                   help="frames to bake (overrides [simulation] frames)")
-    p.add_argument("--threads", type=count(0), metavar="T",
-                   help="threads, 0 = all cores (overrides [simulation] threads)")
-    p.add_argument("--resolution", metavar="NAME",
-                   help="apply the scene's [resolution.NAME] table to [simulation]")
+    scene_arguments(p)
     p.add_argument("--samplings", type=_sampling_list, default=DEFAULT_SAMPLINGS,
                    metavar="LIST", help="comma-separated obstacle samplings (default "
                    f"{','.join(DEFAULT_SAMPLINGS)}; also: vertices)")
