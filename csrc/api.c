@@ -179,19 +179,3 @@ int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw)
     }
     return 0;
 }
-
-int weir_wall_tables(const weir_sim *s, const double *dist, int64_t n, double *density,
-                     double *force)
-{
-    float mid[3];
-    for (int k = 0; k < 3; k++)
-        mid[k] = (float)(0.5 * (s->prm.box_min[k] + s->prm.box_max[k]));
-    for (int64_t i = 0; i < n; i++) {
-        /* a point dist above the floor, centred in x and y */
-        float z = (float)(s->prm.box_min[2] + dist[i]), g[3];
-        density[i] = walls_density(s, mid[0], mid[1], z);
-        walls_gradient(s, mid[0], mid[1], z, g);
-        force[i] = g[2];
-    }
-    return 0;
-}

@@ -87,8 +87,6 @@ int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
                        int32_t *indices, int64_t capacity);
 int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw);
-int weir_wall_tables(const weir_sim *sim, const double *dist, int64_t n,
-                     double *density, double *force);
 /* cdef-end */
 
 #endif

@@ -336,22 +336,6 @@ class Solver:
             _ptr("int32_t *", "indices", indices, np.int32, (cap,)), cap))
         return offsets, indices[: offsets[-1]].copy()
 
-    def wall_tables(self, dist) -> tuple[np.ndarray, np.ndarray]:
-        """Wall weight tables at distances ``dist`` (m) from one wall.
-
-        Returns the density a wall contributes (kg/m^3) and the magnitude of
-        the summed kernel gradient toward it times the mass (kg/m^4).
-        """
-        dist = np.ascontiguousarray(dist, dtype=np.float64)
-        n = dist.size
-        rho = np.zeros(n, np.float64)
-        g = np.zeros(n, np.float64)
-        _check(lib.weir_wall_tables(
-            self._sim, _ptr("double *", "dist", dist, np.float64, (n,), writeable=False), n,
-            _ptr("double *", "density", rho, np.float64, (n,)),
-            _ptr("double *", "force", g, np.float64, (n,))))
-        return rho, g
-
     def positions(self) -> np.ndarray:
         """Positions as an (n, 3) float32 copy."""
         return np.ascontiguousarray(self.pos.T)
