@@ -52,7 +52,7 @@ def _length(text: str) -> float:
 
 def scene_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of every command that bakes a scene: SCENE, --out, --frames,
-    --threads and --resolution."""
+    --threads, --resolution and --set."""
     parser.add_argument("scene", metavar="SCENE.toml", help="scene file")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--frames", type=_count(1), metavar="N",
@@ -62,6 +62,19 @@ def scene_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", metavar="NAME",
                         help="apply the scene's [resolution.NAME] table to [simulation], "
                         "e.g. --resolution paper")
+    parser.add_argument("--set", action="append", default=[], dest="overrides",
+                        metavar="TABLE.KEY=VALUE",
+                        help="set any scene key, checked like the file (repeatable), e.g. "
+                        "--set fluid.viscosity=0.05 or --set fluid_box.1.velocity=[1,0,0]")
+
+
+def load_scene_arguments(args: argparse.Namespace):
+    """The scene of ``scene_arguments``: SCENE with --resolution, then --set."""
+    from .overrides import apply_overrides, parse_override
+    from .scene import load_scene
+
+    overrides = [parse_override(text) for text in args.overrides]
+    return apply_overrides(load_scene(args.scene, resolution=args.resolution), overrides)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -106,9 +119,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _bake(args: argparse.Namespace) -> int:
     from .bake import bake
-    from .scene import load_scene
 
-    scene = load_scene(args.scene, resolution=args.resolution)
+    scene = load_scene_arguments(args)
     switches = {k: True for k in ("vdb", "mesh") if getattr(args, k)}
     if switches:
         scene = scene.with_overrides({"output": switches})

@@ -666,10 +666,9 @@ def run(args: argparse.Namespace) -> int:
     stderr), 1 when every bake failed, 130 after Ctrl-C (the report covers
     the bakes done).
     """
-    from .cli import EXIT_FAILED, EXIT_INTERRUPTED
-    from .scene import load_scene
+    from .cli import EXIT_FAILED, EXIT_INTERRUPTED, load_scene_arguments
 
-    scene = load_scene(args.scene, resolution=args.resolution)
+    scene = load_scene_arguments(args)
     result = run_comparison(scene, args.out, frames=args.frames, threads=args.threads,
                             progress=not args.quiet,
                             samplings=getattr(args, "samplings", DEFAULT_SAMPLINGS))
