@@ -107,8 +107,12 @@ def _parser() -> argparse.ArgumentParser:
                         "(default: the bake's [output] voxel_size)")
     export.add_argument("--mesh-format", choices=("ply", "obj"),
                         help="mesh file format (default: the bake's [output] mesh_format)")
-    export.add_argument("--workers", type=_count(1), metavar="N",
+    spread = export.add_mutually_exclusive_group()
+    spread.add_argument("--workers", type=_count(1), metavar="N",
                         help="processes, default the number of cores")
+    spread.add_argument("--scheduler", metavar="ADDRESS",
+                        help="spread the frames over the workers of this Dask scheduler, "
+                        "e.g. tcp://farm:8786 (every worker must see CACHE)")
     export.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     export.set_defaults(run=_export)
     from . import compare  # its options reuse _count, so it is imported here
@@ -139,7 +143,8 @@ def _export(args: argparse.Namespace) -> int:
 
     report = export_cache(args.cache, vdb=args.vdb, mesh=args.mesh, frames=args.frames,
                           voxel_size=args.voxel_size, mesh_format=args.mesh_format,
-                          workers=args.workers, progress=not args.quiet)
+                          workers=args.workers, progress=not args.quiet,
+                          scheduler=args.scheduler)
     if not args.quiet:
         print(f"weir: exported {len(report.frames)} frames in {report.seconds:.1f} s",
               file=sys.stderr)

@@ -3,7 +3,8 @@
 The bake and ``weir export`` call the same function, ``export_arrays``, so
 a frame exported later from its PLY file is made exactly as the bake made
 it. ``export_cache`` reads the PLY frames of a cache and exports a range of
-them in parallel over frames (one process per frame at a time); a frame that
+them in parallel over frames (one process per frame at a time, or one Dask
+task per frame on a cluster's workers); a frame that
 fails is reported with its path while the others complete, and the manifest
 is updated (atomically) with what exists afterwards.
 
@@ -284,7 +285,7 @@ class ExportReport:
 def export_cache(cache: str | Path, vdb: bool = False, mesh: bool = False,
                  frames: str | None = None, voxel_size: float | None = None,
                  mesh_format: str | None = None, workers: int | None = None,
-                 progress: bool = True) -> ExportReport:
+                 progress: bool = True, scheduler: str | None = None) -> ExportReport:
     """Build VDB files and/or meshes from the PLY frames of a cache.
 
     Parameters
@@ -303,6 +304,10 @@ def export_cache(cache: str | Path, vdb: bool = False, mesh: bool = False,
         Processes, default ``os.cpu_count()``; 1 runs in this process.
     progress : bool
         Print "frame i/N" with the ETA on stderr.
+    scheduler : str, optional
+        Address of a Dask scheduler: the frames are spread over its workers
+        (one task per frame; every worker must see ``cache``) instead of
+        local processes.
 
     Raises
     ------
@@ -336,7 +341,7 @@ def export_cache(cache: str | Path, vdb: bool = False, mesh: bool = False,
     check_export()  # fail once, here, rather than once per frame
     start = time.perf_counter()
     done, failures = _run(cache, chosen, settings, workers or os.cpu_count() or 1,
-                          progress, start)
+                          progress, start, scheduler)
     outputs = manifest.setdefault("outputs", {})
     for frame, written in done.items():
         outputs.setdefault(str(frame), {}).update(written)
@@ -353,7 +358,7 @@ def export_cache(cache: str | Path, vdb: bool = False, mesh: bool = False,
 
 
 def _run(cache: Path, chosen: list[int], settings: ExportSettings, workers: int,
-         progress: bool, start: float
+         progress: bool, start: float, scheduler: str | None = None
          ) -> tuple[dict[int, dict[str, str]], list[tuple[int, str]]]:
     done: dict[int, dict[str, str]] = {}
     failures: list[tuple[int, str]] = []
@@ -367,6 +372,9 @@ def _run(cache: Path, chosen: list[int], settings: ExportSettings, workers: int,
             failures.append((frame, message))
         _progress(progress, len(done) + len(failures), len(chosen), frame, start)
 
+    if scheduler is not None:
+        _run_dask(scheduler, cache, chosen, settings, record)
+        return done, sorted(failures)
     if workers == 1:
         for frame in chosen:
             try:
@@ -383,6 +391,26 @@ def _run(cache: Path, chosen: list[int], settings: ExportSettings, workers: int,
             error = future.exception()
             record(frame, None if error else future.result(), error)
     return done, sorted(failures)
+
+
+def _run_dask(scheduler: str, cache: Path, chosen: list[int], settings: ExportSettings,
+              record) -> None:
+    """One Dask task per frame on the cluster at ``scheduler``."""
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as e:
+        raise WeirError(f"cannot reach the Dask scheduler at {scheduler}: {e}; start one "
+                        "with `dask scheduler`, or leave out --scheduler") from e
+    with client:
+        futures = {client.submit(export_frame, cache.resolve(), f, settings, pure=False,
+                                 key=f"export-{cache.name}-{f:04d}-{os.getpid()}"): f
+                   for f in chosen}
+        for future in as_completed(futures):
+            frame = futures[future]
+            error = future.exception() if future.status == "error" else None
+            record(frame, None if error else future.result(), error)
 
 
 def _progress(enabled: bool, i: int, n: int, frame: int, start: float) -> None:
