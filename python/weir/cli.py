@@ -115,9 +115,10 @@ def _parser() -> argparse.ArgumentParser:
                         "e.g. tcp://farm:8786 (every worker must see CACHE)")
     export.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     export.set_defaults(run=_export)
-    from . import compare  # its options reuse _count, so it is imported here
+    from . import compare, wedge  # their options reuse _count, so they are imported here
 
     compare.add_parser(commands)
+    wedge.add_parser(commands)
     return parser
 
 
