@@ -9,20 +9,23 @@ report naming the lost variant, which ``--resume`` completes.
 from __future__ import annotations
 
 import copy
+import io
 import json
 import os
 import re
 import shutil
 import signal
+import subprocess
 import time
+import urllib.request
 from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
 
-from conftest import SMALL_SCENE, frame_names, read_manifest
+from conftest import SMALL_SCENE, frame_names, read_manifest, weir_command, weir_env
 from weir.scene import parse_scene
-from weir.wedge import WEDGE_NAME, parse_vary, variants
+from weir.wedge import WEDGE_NAME, View, WedgeReport, parse_vary, variants
 
 VISCOSITY = "fluid.viscosity=0.01,0.2"
 VELOCITY = "fluid_box.1.velocity=[0,0,0],[1,0,0]"
@@ -62,19 +65,24 @@ def serial_bake(run_weir, scene: Path, out: Path, sets: list[str]) -> dict[str, 
 
 
 @pytest.fixture(scope="module")
-def scheduler() -> Iterator[str]:
-    """The address of a LocalCluster of 2 worker processes on 127.0.0.1."""
+def cluster() -> Iterator[Any]:
+    """A LocalCluster of 2 worker processes on 127.0.0.1, with its dashboard."""
     import logging
 
     from distributed import LocalCluster
 
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.CRITICAL)
     try:
-        yield cluster.scheduler_address
+        yield cluster
     finally:
         cluster.close()
+
+
+@pytest.fixture
+def scheduler(cluster) -> str:
+    return cluster.scheduler_address
 
 
 def test_variants_are_every_combination_with_readable_names():
@@ -211,7 +219,7 @@ def test_a_killed_worker_loses_its_variant_and_resume_completes_it(start_weir, r
 
 @pytest.mark.slow
 def test_wedge_on_an_existing_scheduler(run_weir, write_scene, scene_dict, tmp_path,
-                                        scheduler):
+                                        cluster, scheduler):
     scene, out = write_scene(scene_dict), tmp_path / "wedge"
     result = run_weir("wedge", scene, "--out", out, "--vary", "fluid.viscosity=0.01,0.2",
                       "--scheduler", scheduler, "-q", timeout=300)
@@ -223,6 +231,11 @@ def test_wedge_on_an_existing_scheduler(run_weir, write_scene, scene_dict, tmp_p
     assert statuses(out) == {"viscosity-0.01": "complete", "viscosity-0.2": "complete"}
     workers = {v["worker"] for v in wedge["variants"]}
     assert all(w and w.startswith("tcp://127.0.0.1:") for w in workers)
+    # the dashboard named in wedge.json is the cluster's, and serves its status page
+    assert wedge["dashboard"] == cluster.dashboard_link
+    with urllib.request.urlopen(wedge["dashboard"], timeout=10) as page:
+        html = page.read().decode()
+    assert "Dask Diagnostic UI" in html and "needs bokeh" not in html
 
 
 @pytest.mark.slow
@@ -255,3 +268,65 @@ def test_distributed_re_export_equals_the_serial_export(run_weir, write_scene, s
     a, b = read_manifest(serial), read_manifest(spread)
     assert a["outputs"] == b["outputs"] and b["export"]["status"] == "complete"
     assert b["export"]["frames"] == [1, 2, 3, 4]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_bakes_at_a_step_and_resume_finishes_them(run_weir, write_scene,
+                                                                   tmp_path):
+    scene, out = write_scene(LONG_SCENE), tmp_path / "wedge"
+    args = ["wedge", str(scene), "--out", str(out), "--vary",
+            "fluid.viscosity=0.01,0.05,0.1", "--workers", "2", "--threads", "1", "-q"]
+
+    def terminal():  # its own process group, SIGINT at its default, as in a shell
+        os.setsid()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.Popen(weir_command() + args, env=weir_env(), stderr=subprocess.PIPE,
+                            text=True, preexec_fn=terminal)
+    try:
+        _wait_for(lambda: _running_with_frames(out), 120, "a variant at frame 2")
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    wedge = read_wedge(out)
+    assert wedge["status"] == "interrupted"
+    assert set(statuses(out).values()) == {"interrupted"}
+    started = [v["name"] for v in wedge["variants"] if v["message"] != "not started (Ctrl-C)"]
+    assert len(started) == 2
+    for name in started:  # stopped after a step by the bake itself, not killed
+        partial = read_manifest(out / name)
+        assert partial["status"] == "interrupted" and len(partial["frames"]) < 40
+
+    result = run_weir(*args, "--resume", timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert set(statuses(out).values()) == {"complete"}
+    alone = serial_bake(run_weir, scene, tmp_path / "alone", ["fluid.viscosity=0.01"])
+    assert frames_bytes(out / "viscosity-0.01") == alone
+
+
+def test_the_progress_view_redraws_one_line_per_variant_on_a_terminal():
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    scene = parse_scene(copy.deepcopy(SMALL_SCENE))
+    chosen = variants(scene, [parse_vary("fluid.viscosity=0.01,0.2")])
+    report = WedgeReport(Path("w"), chosen, threads=1)
+    stream = Terminal()
+    view = View(report, stream=stream)
+    view.draw(chosen)
+    first = stream.getvalue()
+    assert first == "viscosity-0.01 pending     frame 0/3\nviscosity-0.2  pending     frame 0/3\n"
+    chosen[0].status, chosen[0].frames, chosen[0].frames_requested = "running", 2, 3
+    chosen[0].eta, chosen[0].worker = 75.0, "tcp://127.0.0.1:4000"
+    view.draw(chosen)
+    # the cursor goes back up the 2 lines and clears them before the new block
+    assert stream.getvalue()[len(first):] == (
+        "\x1b[2F\x1b[J"
+        "viscosity-0.01 running     frame 2/3 ETA 0:01:15 on tcp://127.0.0.1:4000\n"
+        "viscosity-0.2  pending     frame 0/3\n")

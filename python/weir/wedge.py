@@ -217,7 +217,11 @@ def bake_variant(scene: Scene, out: str, resume: bool, stop: str | None = None
     resume = resume and (folder / MANIFEST_NAME).is_file() and state.latest(folder) is not None
     cancel, finished = threading.Event(), threading.Event()
     if stop is not None:
-        threading.Thread(target=_watch, args=(stop, cancel, finished), daemon=True).start()
+        from distributed import Event, get_client
+
+        # get_client works in the task's thread only, so the Event is made here
+        event = Event(stop, client=get_client())
+        threading.Thread(target=_watch, args=(event, cancel, finished), daemon=True).start()
     try:
         result = bake(scene, folder, progress=False, resume=resume, cancel=cancel)
     except (SimulationError, WeirError) as e:
@@ -227,11 +231,8 @@ def bake_variant(scene: Scene, out: str, resume: bool, stop: str | None = None
     return {"status": result.status, "message": result.message}
 
 
-def _watch(name: str, cancel: threading.Event, finished: threading.Event) -> None:
-    """Set ``cancel`` when the ``distributed.Event`` ``name`` is set."""
-    from distributed import Event
-
-    event = Event(name)
+def _watch(event, cancel: threading.Event, finished: threading.Event) -> None:
+    """Set ``cancel`` when the ``distributed.Event`` ``event`` is set."""
     while not finished.is_set():
         try:
             if event.wait(timeout=1.0):
@@ -539,9 +540,28 @@ def _cluster(scheduler: str | None, workers: int | None):
                                silence_logs=logging.CRITICAL)
         try:
             with Client(cluster) as client:
+                client.register_plugin(_ignore_sigint())
                 yield client
         finally:
             cluster.close()
+
+
+def _ignore_sigint():
+    """A worker plugin for Weir's local cluster: its workers ignore Ctrl-C,
+    which the terminal sends to them too; the client stops their bakes.
+    (Defined here so that importing this module does not import distributed.)"""
+    from distributed import WorkerPlugin
+
+    class IgnoreSigint(WorkerPlugin):
+        name = "weir-ignore-sigint"
+
+        def setup(self, worker) -> None:
+            import signal
+
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return IgnoreSigint()
 
 
 def _dashboard(client) -> str | None:
