@@ -330,3 +330,25 @@ def test_the_progress_view_redraws_one_line_per_variant_on_a_terminal():
         "\x1b[2F\x1b[J"
         "viscosity-0.01 running     frame 2/3 ETA 0:01:15 on tcp://127.0.0.1:4000\n"
         "viscosity-0.2  pending     frame 0/3\n")
+
+
+@pytest.mark.parametrize("command", ["wedge", "export"])
+def test_an_unreachable_scheduler_is_one_clear_line(run_weir, write_scene, scene_dict,
+                                                    tmp_path, monkeypatch, command):
+    monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT", "2s")
+    out = tmp_path / "out"
+    if command == "wedge":
+        args = ["wedge", write_scene(scene_dict), "--out", out, "--vary", "fluid.viscosity=0.1"]
+    else:
+        scene_dict["simulation"]["frames"] = 1
+        assert run_weir("bake", write_scene(scene_dict), "--out", out, "-q").returncode == 0
+        args = ["export", out, "--vdb"]
+    before = sorted(p.name for p in out.iterdir()) if out.exists() else None
+    result = run_weir(*args, "--scheduler", "tcp://127.0.0.1:1", timeout=60)
+    assert result.returncode == 2
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("weir: error: cannot reach the Dask scheduler at "
+                               "tcp://127.0.0.1:1: ")
+    assert "leave out --scheduler" in lines[0]
+    assert (sorted(p.name for p in out.iterdir()) if out.exists() else None) == before

@@ -399,8 +399,8 @@ def _run_dask(scheduler: str, cache: Path, chosen: list[int], settings: ExportSe
     from distributed import Client, as_completed
 
     try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError) as e:
+        client = Client(scheduler)
+    except (OSError, TimeoutError, ValueError) as e:
         raise WeirError(f"cannot reach the Dask scheduler at {scheduler}: {e}; start one "
                         "with `dask scheduler`, or leave out --scheduler") from e
     with client:

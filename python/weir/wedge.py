@@ -303,8 +303,10 @@ def run_wedge(scene: Scene, varies: Sequence[Vary], out: str | Path,
         _check_same_wedge(out, previous, chosen)
         if threads is None:
             threads = previous.get("threads")
-    _make_folder(out)
+    if out.exists() and not out.is_dir():
+        raise WeirError(f"{out}: exists and is not a folder")
     with _cluster(scheduler, workers) as client:
+        _make_folder(out)
         if threads is None:
             threads = (local_threads(_local_workers(workers)) if scheduler is None
                        else cluster_threads(client))
@@ -479,8 +481,6 @@ def _check_same_wedge(out: Path, previous: dict[str, Any], chosen: list[Variant]
 
 
 def _make_folder(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise WeirError(f"{out}: exists and is not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -523,8 +523,8 @@ def _cluster(scheduler: str | None, workers: int | None):
 
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as e:
+            client = Client(scheduler)
+        except (OSError, TimeoutError, ValueError) as e:
             raise WeirError(f"cannot reach the Dask scheduler at {scheduler}: {e}; start one "
                             "with `dask scheduler`, or leave out --scheduler") from e
         try:
