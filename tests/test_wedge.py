@@ -352,3 +352,19 @@ def test_an_unreachable_scheduler_is_one_clear_line(run_weir, write_scene, scene
                                "tcp://127.0.0.1:1: ")
     assert "leave out --scheduler" in lines[0]
     assert (sorted(p.name for p in out.iterdir()) if out.exists() else None) == before
+
+
+@pytest.mark.slow
+def test_a_variant_that_blows_up_is_reported_and_the_other_completes(run_weir, write_scene,
+                                                                     scene_dict, tmp_path):
+    out = tmp_path / "wedge"
+    # 30 m/s crosses more than half the support radius (0.05 m) in one 2 ms step
+    result = run_weir("wedge", write_scene(scene_dict), "--out", out, "--vary",
+                      "fluid_box.1.velocity=[0,0,0],[30,0,0]", "-q", timeout=300)
+    assert result.returncode == 1
+    assert statuses(out) == {"velocity-0_0_0": "complete", "velocity-30_0_0": "failed"}
+    failed, = [v for v in read_wedge(out)["variants"] if v["status"] == "failed"]
+    assert failed["message"].startswith("simulation blew up at frame 1 (step 1")
+    assert f"weir: variant velocity-30_0_0 failed: {failed['message']}" in result.stderr
+    assert "1 of 2 variants complete" in result.stderr
+    assert read_manifest(out / "velocity-30_0_0")["status"] == "failed"

@@ -119,6 +119,10 @@ class WedgeReport:
         "interrupted".
     dashboard : str or None
         The Dask dashboard address, when the scheduler has one.
+    scheduler : str
+        The scheduler's address, or "local" for Weir's own cluster.
+    extra : dict
+        More keys for ``wedge.json``: the command, start time and varied values.
     """
 
     out: Path
@@ -413,7 +417,6 @@ class _Runner:
                          "again with --resume to finish it")
         else:
             v.status, v.message = "failed", f"{type(error).__name__}: {error}"
-        self.view.line(f"weir: variant {v.name} {v.status}: {v.message}")
 
     def _interrupt(self, running: dict[Any, Variant], queue: list[Variant]) -> None:
         """Ctrl-C: ask the bakes to stop at a step, wait for them briefly."""
