@@ -118,3 +118,13 @@ def test_resume_needs_the_same_overrides(run_weir, write_scene, scene_dict, tmp_
     changed = run_weir("bake", path, *common, "--resume", "--set", "fluid.viscosity=0.2")
     assert changed.returncode == 2
     assert "[fluid] viscosity" in changed.stderr
+
+
+def test_compare_reads_set_too(run_weir, write_scene, scene_dict, tmp_path):
+    out = tmp_path / "cmp"
+    result = run_weir("compare", write_scene(scene_dict), "--out", out,
+                      "--set", "simulation.metod=nie")
+    assert result.returncode == 2
+    assert result.stderr.strip() == ("weir: error: --set simulation.metod=nie: [simulation] "
+                                     "unknown key 'metod' (did you mean 'method'?)")
+    assert not out.exists()

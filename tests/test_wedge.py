@@ -57,9 +57,11 @@ def statuses(out: Path) -> dict[str, str]:
     return {v["name"]: v["status"] for v in read_wedge(out)["variants"]}
 
 
-def serial_bake(run_weir, scene: Path, out: Path, sets: list[str]) -> dict[str, bytes]:
+def serial_bake(run_weir, scene: Path, out: Path, sets: list[str],
+                threads: int = 1) -> dict[str, bytes]:
+    """The frames of ``weir bake --set ...`` with ``threads`` solver threads."""
     args = [a for s in sets for a in ("--set", s)]
-    result = run_weir("bake", scene, "--out", out, "--threads", "1", "-q", *args)
+    result = run_weir("bake", scene, "--out", out, "--threads", str(threads), "-q", *args)
     assert result.returncode == 0, result.stderr
     return frames_bytes(out)
 
@@ -153,9 +155,7 @@ def test_2x2_wedge_on_two_local_workers_equals_the_bakes_one_by_one(run_weir, wr
     baked = {}
     for name, sets in VARIANTS.items():
         assert read_manifest(out / name)["status"] == "complete"
-        if wedge["threads"] != 1:
-            sets = sets + [f"simulation.threads={wedge['threads']}"]
-        alone = serial_bake(run_weir, scene, tmp_path / "alone" / name, sets)
+        alone = serial_bake(run_weir, scene, tmp_path / "alone" / name, sets, wedge["threads"])
         assert len(alone) == 3
         assert frames_bytes(out / name) == alone, name
         baked[name] = alone["frame_0003.ply"]
@@ -368,3 +368,20 @@ def test_a_variant_that_blows_up_is_reported_and_the_other_completes(run_weir, w
     assert f"weir: variant velocity-30_0_0 failed: {failed['message']}" in result.stderr
     assert "1 of 2 variants complete" in result.stderr
     assert read_manifest(out / "velocity-30_0_0")["status"] == "failed"
+
+
+@pytest.mark.slow
+def test_resume_with_more_frames_extends_the_complete_variants(run_weir, write_scene,
+                                                               scene_dict, tmp_path):
+    scene, out = write_scene(scene_dict), tmp_path / "wedge"
+    args = ("wedge", scene, "--out", out, "--vary", "fluid.viscosity=0.01,0.2", "-q")
+    assert run_weir(*args, timeout=300).returncode == 0
+    result = run_weir(*args, "--resume", "--frames", "5", timeout=300)
+    assert result.returncode == 0, result.stderr
+    threads = read_wedge(out)["threads"]
+    for name, value in (("viscosity-0.01", "0.01"), ("viscosity-0.2", "0.2")):
+        manifest = read_manifest(out / name)
+        assert manifest["frames"] == [1, 2, 3, 4, 5] and manifest["resumed"][0]["from_frame"] == 3
+        alone = serial_bake(run_weir, scene, tmp_path / name,
+                            [f"fluid.viscosity={value}", "simulation.frames=5"], threads)
+        assert frames_bytes(out / name) == alone

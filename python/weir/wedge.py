@@ -343,7 +343,8 @@ class _Runner:
         queue = []
         for v in report.variants:
             manifest = _variant_manifest(report.out / v.name)
-            if self.resume and manifest.get("status") == "complete":
+            done = len(manifest.get("frames") or []) >= v.scene.simulation.frames
+            if self.resume and manifest.get("status") == "complete" and done:
                 _update_from_manifest(v, manifest)
                 v.status, v.message = "complete", "complete before this run"
             else:
