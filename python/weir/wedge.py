@@ -83,6 +83,9 @@ class Variant:
         Address of the worker baking it (the last one, once done).
     pid : int or None
         That worker's process id.
+    seconds_per_frame, eta : float
+        Mean wall time of the last frames and the time left, in s (NaN
+        before the first frame).
     """
 
     name: str
@@ -134,6 +137,7 @@ class WedgeReport:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def count(self, status: str) -> list[Variant]:
+        """The variants with this status."""
         return [v for v in self.variants if v.status == status]
 
 
