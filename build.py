@@ -42,7 +42,7 @@ if os.uname().machine == "x86_64":
 # library needs TBB and Imath at link time (blosc and zlib come with it).
 VDB_INCLUDE = Path("/usr/include/openvdb/openvdb.h")
 # -g0: no debug info (Python's default -g makes the module 57 MB of OpenVDB templates)
-VDB_CXXFLAGS = ["-O2", "-g0", "-std=c++17", "-Wall", "-Wno-unused-parameter"]
+VDB_CXXFLAGS = ["-O2", "-g0", "-std=c++17", "-fno-math-errno", "-Wall", "-Wno-unused-parameter"]
 VDB_LIBS = ["openvdb", "tbb", "Imath-3_1"]
 
 
@@ -89,7 +89,7 @@ def make_vdb_builder(absolute: bool) -> FFI:
         "weir._weir_vdb",
         '#include "weir_vdb.h"',
         source_extension=".cpp",
-        sources=[_path(VDB_SRC / "weir_vdb.cpp", absolute)],
+        sources=[_path(VDB_SRC / name, absolute) for name in ("weir_vdb.cpp", "surface.cpp")],
         include_dirs=[_path(VDB_SRC, absolute)],
         extra_compile_args=VDB_CXXFLAGS,
         libraries=VDB_LIBS,

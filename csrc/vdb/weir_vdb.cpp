@@ -1,30 +1,14 @@
 /* weir_vdb.cpp: OpenVDB caches of a frame of particles, behind a C ABI.
  *
- * One surface per frame, shared by the .vdb writer and the mesh writer:
- *
- *   1. ParticlesToLevelSet (Museth et al., "OpenVDB", SIGGRAPH 2013 course;
- *      the tool rasterises each particle as the signed distance to a sphere
- *      and keeps the union) with spheres of radius 2r, the rest spacing, and
- *      transfer of the closest particle's index into an Index32 grid;
- *   2. levelSetRebuild: an exact signed distance of that union (the raster
- *      is one only outside) r + 3 voxels deep, then phi + r clamped to a
- *      narrow band of 3 voxels: the surface moves r inwards.
- *
- *   Steps 1-2 are a morphological closing of the balls of radius r: at the
- *   rest spacing 2r balls of radius r only touch, so their union is porous
- *   (the holes between lattice neighbours reach 0.73 r deep) and its mesh
- *   would have tunnels; balls of radius 2r overlap and fill them, and the
- *   erosion by r brings the outer surface back to r beyond the outermost
- *   particles, where the union of radius-r balls has it.
- *
- * The other grids come from the closest-particle index of step 1, which
- * covers every voxel inside the raster's band (r + 4 voxels deep):
- *   vel      the closest particle's velocity [m/s] (nearest-particle
- *            transfer, no averaging) in the surface's narrow band (3 voxels
- *            each side: what motion blur and the mesh read; filling the
- *            inside too would cost as much as the rest of the export);
- *   density  the closest particle's SPH density [kg/m^3], on the voxels
- *            inside the surface (level set <= 0), GRID_FOG_VOLUME;
+ * One surface per frame (surface.cpp: the closing of the particles' balls
+ * of radius r, as a level set with a band of 3 voxels), shared by the .vdb
+ * writer and the mesh writer. The other grids come from each voxel's
+ * nearest particle, which the surface pass keeps:
+ *   vel      the nearest particle's velocity [m/s] (no averaging) in the
+ *            surface's narrow band, what motion blur and the mesh read;
+ *   density  the nearest particle's SPH density [kg/m^3] on the voxels
+ *            inside the surface, GRID_FOG_VOLUME; the leaves deep inside
+ *            are tiles at their particles' mean density;
  *   points   a PointDataGrid with v, density, id per particle.
  *
  * The mesh is tools::volumeToMesh at isovalue 0, adaptivity 0, quads split
@@ -35,15 +19,13 @@
  * disk (ENOSPC) is an error naming the path.
  */
 #include "weir_vdb.h"
+#include "surface.h"
 
 #include <openvdb/openvdb.h>
 #include <openvdb/io/Stream.h>
 #include <openvdb/points/PointConversion.h>
 #include <openvdb/points/PointDataGrid.h>
-#include <openvdb/tools/ChangeBackground.h>
 #include <openvdb/tools/Interpolation.h>
-#include <openvdb/tools/LevelSetRebuild.h>
-#include <openvdb/tools/ParticlesToLevelSet.h>
 #include <openvdb/tools/PointIndexGrid.h>
 #include <openvdb/tools/Prune.h>
 #include <openvdb/tools/VolumeToMesh.h>
@@ -60,10 +42,9 @@
 
 namespace {
 
-using openvdb::Index32;
 using openvdb::Vec3R;
 using openvdb::Vec3f;
-using Index32Grid = openvdb::FloatGrid::ValueConverter<Index32>::Type;
+using weir_vdb::Surface;
 
 constexpr float HALF_WIDTH = 3.0f;  /* narrow band, voxels each side */
 
@@ -73,106 +54,49 @@ struct Error : std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
-/* The particle list ParticlesToLevelSet reads; the attribute is the index. */
-class ParticleList {
-public:
-    using PosType = Vec3R;
-    ParticleList(const weir_vdb_particles &p, double radius) : p_(p), radius_(radius) {}
-    size_t size() const { return size_t(p_.n); }
-    void getPos(size_t i, Vec3R &xyz) const {
-        const float *q = p_.pos + 3 * i;
-        xyz = Vec3R(q[0], q[1], q[2]);
-    }
-    void getPosRad(size_t i, Vec3R &xyz, openvdb::Real &rad) const {
-        getPos(i, xyz);
-        rad = radius_;
-    }
-    void getAtt(size_t i, Index32 &att) const { att = Index32(i); }
-
-private:
-    const weir_vdb_particles &p_;
-    double radius_;
-};
-
-struct Surface {
-    openvdb::FloatGrid::Ptr sdf;
-    Index32Grid::Ptr closest;
-};
-
 void check_particles(const weir_vdb_particles *p) {
     if (p == nullptr || p->pos == nullptr || p->vel == nullptr) throw Error("no particle arrays");
     if (p->n <= 0) throw Error("no particles: cannot build a surface");
-    if (p->n > int64_t(UINT32_MAX)) throw Error("too many particles for a 32-bit index");
+    if (p->n >= int64_t(weir_vdb::NO_PARTICLE)) throw Error("too many particles for a 32-bit index");
     if (!(p->radius > 0.0) || !(p->voxel_size > 0.0))
         throw Error("particle radius and voxel size must be positive");
-    /* ParticlesToLevelSet skips spheres under 1.5 voxels (its Nyquist limit) */
-    if (2.0 * p->radius / p->voxel_size < 1.5)
+    /* the erosion by r must span most of a voxel */
+    if (p->voxel_size > 4.0 / 3.0 * p->radius)
         throw Error("voxel size " + std::to_string(p->voxel_size) +
                     " m is too coarse for particle radius " + std::to_string(p->radius) +
                     " m (needs at most 4/3 r)");
-    /* ... and, silently too, spheres over 100 voxels */
-    if (2.0 * p->radius / p->voxel_size > 100.0)
+    /* the work grows as (r / voxel size)^3 */
+    if (p->voxel_size < p->radius / 8.0)
         throw Error("voxel size " + std::to_string(p->voxel_size) +
                     " m is too fine for particle radius " + std::to_string(p->radius) +
-                    " m (needs at least r / 50)");
-}
-
-/* Move an exact signed distance field's surface `by` inwards and keep a
- * band of `band` each side: phi + by, clamped, as a narrow-band level set. */
-void erode(openvdb::FloatGrid &sdf, float by, float band) {
-    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(sdf.tree());
-    leaves.foreach([&](openvdb::FloatTree::LeafNodeType &leaf, size_t) {
-        for (auto it = leaf.beginValueOn(); it; ++it) {
-            const float v = *it + by;
-            if (v >= band)
-                it.setValueOff(), it.setValue(band);
-            else if (v <= -band)
-                it.setValueOff(), it.setValue(-band);
-            else
-                it.setValue(v);
-        }
-    });
-    openvdb::tools::changeLevelSetBackground(sdf.tree(), band);
-    openvdb::tools::pruneLevelSet(sdf.tree());
+                    " m (needs at least r / 8)");
 }
 
 Surface make_surface(const weir_vdb_particles &p) {
-    Surface s;
-    /* The raster's band must reach inside past the eroded surface and the
-     * sampler's stencil around it (where vel is read): r + 3 + 1 voxels. */
-    const float erosion = float(p.radius), dx = float(p.voxel_size);
-    const float raster_band = std::ceil(erosion / dx) + HALF_WIDTH + 1.0f;
-    s.sdf = openvdb::createLevelSet<openvdb::FloatGrid>(p.voxel_size, raster_band);
-    openvdb::tools::ParticlesToLevelSet<openvdb::FloatGrid, Index32> raster(*s.sdf);
-    raster.rasterizeSpheres(ParticleList(p, 2.0 * p.radius), 2.0 * p.radius);
-    raster.finalize(false);
-    s.closest = raster.attributeGrid();
-    /* The raster holds min_i |x - p_i| - 2r: the distance to the union
-     * outside, but not inside. Rebuild an exact signed distance deep enough
-     * inside, then take its -r isosurface (the erosion) as the surface. */
-    s.sdf = openvdb::tools::levelSetRebuild(*s.sdf, 0.0f, 1.0f, erosion / dx + HALF_WIDTH);
-    erode(*s.sdf, erosion, HALF_WIDTH * dx);
+    Surface s = weir_vdb::build_surface(p.pos, size_t(p.n), p.radius, p.voxel_size, HALF_WIDTH);
     s.sdf->setName("surface");
     s.sdf->setGridClass(openvdb::GRID_LEVEL_SET);
     return s;
 }
 
+/* The nearest particle of each voxel of an evaluated leaf, or nullptr. */
+const uint32_t *nearest_of(const Surface &s, const openvdb::Coord &origin) {
+    const auto it = s.slot.find(origin);
+    return it == s.slot.end() ? nullptr : &s.nearest[size_t(it->second) * 512];
+}
+
 openvdb::Vec3fGrid::Ptr make_velocity(const weir_vdb_particles &p, const Surface &s) {
-    auto tree = std::make_shared<openvdb::Vec3fTree>(s.closest->tree(), Vec3f(0.0f),
+    auto tree = std::make_shared<openvdb::Vec3fTree>(s.sdf->tree(), Vec3f(0.0f),
                                                      openvdb::TopologyCopy());
-    const auto &ctree = s.closest->tree();
-    const auto &stree = s.sdf->tree();
-    const float band = HALF_WIDTH * float(p.voxel_size);
     openvdb::tree::LeafManager<openvdb::Vec3fTree> leaves(*tree);
     leaves.foreach([&](openvdb::Vec3fTree::LeafNodeType &leaf, size_t) {
-        openvdb::tree::ValueAccessor<const openvdb::FloatTree> sdf(stree);
-        const auto *src = ctree.probeConstLeaf(leaf.origin());
+        const uint32_t *near = nearest_of(s, leaf.origin());
         for (auto it = leaf.beginValueOn(); it; ++it) {
-            if (!(std::abs(sdf.getValue(it.getCoord())) < band)) {
+            const uint32_t i = near ? near[it.pos()] : weir_vdb::NO_PARTICLE;
+            if (i == weir_vdb::NO_PARTICLE) {
                 it.setValueOff();
                 continue;
             }
-            const Index32 i = src ? src->getValue(it.pos()) : ctree.getValue(it.getCoord());
             const float *v = p.vel + 3 * size_t(i);
             it.setValue(Vec3f(v[0], v[1], v[2]));
         }
@@ -185,27 +109,28 @@ openvdb::Vec3fGrid::Ptr make_velocity(const weir_vdb_particles &p, const Surface
     return grid;
 }
 
+/* The nearest particle's density on every voxel inside the surface of the
+ * evaluated leaves; a deep leaf is one active tile at its particles' mean. */
 openvdb::FloatGrid::Ptr make_density(const weir_vdb_particles &p, const Surface &s) {
-    auto tree = std::make_shared<openvdb::FloatTree>(s.closest->tree(), 0.0f,
-                                                     openvdb::TopologyCopy());
-    const auto &ctree = s.closest->tree();
-    const auto &stree = s.sdf->tree();
-    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(*tree);
-    leaves.foreach([&](openvdb::FloatTree::LeafNodeType &leaf, size_t) {
-        openvdb::tree::ValueAccessor<const openvdb::FloatTree> sdf(stree);
-        const auto *src = ctree.probeConstLeaf(leaf.origin());
-        for (auto it = leaf.beginValueOn(); it; ++it) {
-            if (sdf.getValue(it.getCoord()) > 0.0f) {
-                it.setValueOff();
-                it.setValue(0.0f);
-                continue;
-            }
-            const Index32 i = src ? src->getValue(it.pos()) : ctree.getValue(it.getCoord());
-            it.setValue(p.density[i]);
-        }
-    });
-    openvdb::tools::pruneInactive(*tree);
-    auto grid = openvdb::FloatGrid::create(tree);
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    auto &tree = grid->tree();
+    openvdb::tree::ValueAccessor<const openvdb::FloatTree> sdf(s.sdf->tree());
+    for (const auto &[origin, k] : s.slot) {
+        const uint32_t *near = &s.nearest[size_t(k) * 512];
+        auto *leaf = new openvdb::FloatTree::LeafNodeType(origin, 0.0f, false);
+        for (openvdb::Index v = 0; v < 512; ++v)
+            if (near[v] != weir_vdb::NO_PARTICLE && sdf.getValue(leaf->offsetToGlobalCoord(v)) <= 0.0f)
+                leaf->setValueOn(v, p.density[near[v]]);
+        if (leaf->isEmpty())
+            delete leaf;
+        else
+            tree.addLeaf(leaf);
+    }
+    for (size_t k = 0; k < s.deep.size(); ++k) {
+        double sum = 0.0;
+        for (const uint32_t i : s.deep_particles[k]) sum += p.density[i];
+        tree.addTile(1, s.deep[k], float(sum / double(s.deep_particles[k].size())), true);
+    }
     grid->setTransform(s.sdf->transform().copy());
     grid->setName("density");
     grid->setGridClass(openvdb::GRID_FOG_VOLUME);

@@ -2,10 +2,10 @@
 ``weir._weir_vdb`` (the C++ unit csrc/vdb/weir_vdb.cpp).
 
 The surface is the level set of the particles' balls of radius r, closed
-morphologically so that it has no tunnels between lattice neighbours: spheres
-of radius 2r (the rest spacing) are rasterised with OpenVDB's
-ParticlesToLevelSet and the level set is then moved r inwards. See the C++
-header comment for the grids a .vdb file holds.
+morphologically so that it has no tunnels between lattice neighbours: the
+union of balls of radius 2r (the rest spacing), moved r inwards. It is
+computed only in the OpenVDB leaves near the surface (csrc/vdb/surface.cpp);
+see the C++ header comments for the method and the grids a .vdb file holds.
 
 Arrays are (n, 3) rows x, y, z, float32, C-contiguous (unlike the core's
 (3, n) layout). Every writer writes a hidden temporary file in the target's
