@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator, TextIO
@@ -63,6 +63,8 @@ class FrameStats:
         Largest particle speed in m/s.
     wall_time : float
         Seconds the frame took, writing excluded.
+    write_time : float
+        Seconds writing the frame's files (PLY, VDB, mesh) took.
     times : dict
         Phase name -> seconds summed over the steps.
     kinetic_energy : float
@@ -90,6 +92,7 @@ class FrameStats:
     flying: int = 0
     near_boundary_error: float = 0.0
     leaks: int = 0
+    write_time: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become None)."""
@@ -412,9 +415,9 @@ class _Bake:
         stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
         written = time.perf_counter()
         self.outputs[str(frame)] = self._write_frame(frame)
-        self.frames.append(frame)
-        self.stats.append(stats)
         exported = time.perf_counter() - written
+        self.frames.append(frame)
+        self.stats.append(replace(stats, write_time=exported))
         if frame % self.scene.output.state_every == 0 or frame == self.total:
             self._save_state(frame)
         self._write_manifest("running")
