@@ -345,7 +345,8 @@ def test_schema_rows_are_dataclass_fields():
     for table in TABLES.values():
         for f in dataclasses.fields(table.cls):
             assert callable(f.metadata["kind"]), f.name
-    assert set(TABLES) == {"simulation", "fluid", "container", "fluid_box", "obstacle", "output"}
+    assert set(TABLES) == {"simulation", "fluid", "container", "fluid_box", "obstacle", "output",
+                           "fluid_mesh"}
     assert {f.name for f in dataclasses.fields(Scene)} >= {t.attr for t in TABLES.values()}
 
 

@@ -255,6 +255,34 @@ class FluidBox:
 
 
 @dataclass(frozen=True)
+class FluidMesh:
+    """``[[fluid_mesh]]``: a closed mesh filled with fluid at rest spacing.
+
+    The mesh is scaled, then rotated, then translated, and filled on the
+    container's lattice (``weir.fill``).
+
+    Attributes
+    ----------
+    mesh : str
+        Closed mesh file (OBJ, STL, PLY); relative to the scene file, stored resolved.
+    scale : tuple of 3 float
+        Scale factors per axis (a single number scales uniformly).
+    rotation : tuple of 3 float
+        Euler angles in degrees, about X, then Y, then Z.
+    translation : tuple of 3 float
+        Offset in m.
+    velocity : tuple of 3 float
+        Initial velocity in m/s.
+    """
+
+    mesh: str = _key(_string)
+    scale: tuple[float, float, float] = _key(_scale, (1.0, 1.0, 1.0), _all_positive)
+    rotation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+    translation: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+    velocity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
 class Obstacle:
     """``[[obstacle]]``: a static solid, a mesh file or a built-in shape.
 
@@ -337,8 +365,8 @@ TABLES: dict[str, _Table] = {
     "simulation": _Table(Simulation, "simulation"),
     "fluid": _Table(Fluid, "fluid"),
     "container": _Table(Container, "container", missing="missing table [container]"),
-    "fluid_box": _Table(FluidBox, "fluid_boxes", array=True,
-                        missing="the scene has no fluid: add at least one [[fluid_box]]"),
+    "fluid_box": _Table(FluidBox, "fluid_boxes", array=True),
+    "fluid_mesh": _Table(FluidMesh, "fluid_meshes", array=True),
     "obstacle": _Table(Obstacle, "obstacles", array=True),
     "output": _Table(Output, "output"),
 }
@@ -353,8 +381,11 @@ class Scene:
     simulation, fluid, container, output
         The single tables.
     fluid_boxes : tuple of FluidBox
-        At least one; they do not overlap and lie inside the container.
+        They do not overlap and lie inside the container.
     obstacles : tuple of Obstacle
+    fluid_meshes : tuple of FluidMesh
+        Inside the container, overlapping neither each other nor a box; the
+        boxes and meshes hold at least one particle.
     path : Path or None
         The scene file as given (None for a scene built from a dict).
     source : str
@@ -371,6 +402,7 @@ class Scene:
     fluid_boxes: tuple[FluidBox, ...]
     obstacles: tuple[Obstacle, ...]
     output: Output
+    fluid_meshes: tuple[FluidMesh, ...] = ()
     path: Path | None = None
     source: str = ""
     resolutions: dict[str, dict[str, Any]] = field(default_factory=dict, hash=False)
@@ -395,10 +427,16 @@ class Scene:
         """Lattice size (nx, ny, nz) of each fluid box."""
         return [_lattice_shape(b, self.spacing) for b in self.fluid_boxes]
 
+    def mesh_fills(self) -> list[np.ndarray]:
+        """Lattice indices (n_i, 3) of each fluid mesh's particles (``weir.fill``),
+        on the lattice ``container.min + r + i * d``; cached per mesh file."""
+        return [_fill(self, m, i)[0] for i, m in enumerate(self.fluid_meshes, 1)]
+
     @property
     def particle_count(self) -> int:
-        """Number of fluid particles, computed without creating them."""
-        return sum(math.prod(s) for s in self.box_counts())
+        """Number of fluid particles; the boxes are counted without creating them."""
+        return (sum(math.prod(s) for s in self.box_counts())
+                + sum(len(f) for f in self.mesh_fills()))
 
     def boundary_spacing(self, obstacle: Obstacle | None = None) -> float:
         """Spacing of an obstacle's boundary particles in m: its ``spacing``,
@@ -427,6 +465,10 @@ class Scene:
             index = np.indices(shape, dtype=np.float64).reshape(3, -1).T
             positions.append(np.asarray(box.min) + r + index * d)
             velocities.append(np.broadcast_to(np.asarray(box.velocity), index.shape))
+        origin = np.asarray(self.container.min) + r
+        for mesh, index in zip(self.fluid_meshes, self.mesh_fills()):
+            positions.append(origin + index * d)
+            velocities.append(np.broadcast_to(np.asarray(mesh.velocity), index.shape))
         return np.concatenate(positions), np.concatenate(velocities)
 
     def solver_params(self, threads: int | None = None):
@@ -552,7 +594,8 @@ def parse_scene(data: dict[str, Any], path: Path | None = None, source: str = ""
                 for name, t in TABLES.items()}
     resolutions = _parse_resolutions(data.get(RESOLUTION), path)
     scene = Scene(**sections, path=path, source=source, resolutions=resolutions)
-    scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path))
+    scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path),
+                                fluid_meshes=_resolve_fluid_meshes(scene.fluid_meshes, path))
     for check in _SCENE_CHECKS:
         check(scene)
     return scene
@@ -744,12 +787,44 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
     return tuple(resolved)
 
 
+def _resolve_fluid_meshes(meshes: tuple[FluidMesh, ...],
+                          path: Path | None) -> tuple[FluidMesh, ...]:
+    base = path.parent if path is not None else Path.cwd()
+    resolved = []
+    for i, fluid in enumerate(meshes, 1):
+        mesh = (base / fluid.mesh).expanduser().resolve()
+        if not mesh.is_file():
+            _fail(path, f"{_label('fluid_mesh', i)} mesh {_show(fluid.mesh)}: file not found "
+                  f"(looked for {mesh})")
+        resolved.append(dataclasses.replace(fluid, mesh=str(mesh)))
+    return tuple(resolved)
+
+
+def _fill(scene: Scene, fluid: FluidMesh, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """A fluid mesh's lattice indices and bounds, or a SceneError naming it."""
+    from .fill import fill_mesh
+
+    try:
+        return fill_mesh(fluid.mesh, fluid.scale, fluid.rotation, fluid.translation,
+                         np.asarray(scene.container.min) + scene.simulation.particle_radius,
+                         scene.spacing)
+    except WeirError as e:
+        _fail(scene.path, f"{_label('fluid_mesh', index)} mesh {_show(fluid.mesh)}: "
+              + str(e).removeprefix(f"mesh file {fluid.mesh}: "))
+
+
 def _lattice_shape(box: FluidBox, spacing: float) -> tuple[int, int, int]:
     return tuple(max(int(math.floor((hi - lo) / spacing + LATTICE_EPS)), 0)
                  for lo, hi in zip(box.min, box.max))
 
 
 # Checks across keys, run in order on a parsed scene.
+
+def _check_has_fluid(scene: Scene) -> None:
+    if not scene.fluid_boxes and not scene.fluid_meshes:
+        _fail(scene.path, "the scene has no fluid: add at least one [[fluid_box]] "
+              "or [[fluid_mesh]]")
+
 
 def _check_iterations(scene: Scene) -> None:
     sim = scene.simulation
@@ -809,6 +884,47 @@ def _check_overlaps(scene: Scene) -> None:
                       "overlap: fluid boxes must not share volume")
 
 
+def _check_fluid_meshes(scene: Scene) -> None:
+    """Each fluid mesh lies inside the container, holds particles and shares
+    none with a box or an earlier mesh (all meshes use one lattice)."""
+    c, r, d = scene.container, scene.simulation.particle_radius, scene.spacing
+    origin = np.asarray(c.min) + r
+    taken: list[np.ndarray] = []
+    for i, fluid in enumerate(scene.fluid_meshes, 1):
+        label = _label("fluid_mesh", i)
+        index, bounds = _fill(scene, fluid, i)
+        tolerance = 1e-9 * max(c.max[k] - c.min[k] for k in range(3))
+        outside = [k for k in range(3) if bounds[0][k] < c.min[k] - tolerance
+                   or bounds[1][k] > c.max[k] + tolerance]
+        if outside:
+            _fail(scene.path, f"{label} mesh {_show(fluid.mesh)} (bounds min "
+                  f"{_show([round(v, 6) for v in bounds[0]])}, max "
+                  f"{_show([round(v, 6) for v in bounds[1]])}) is not inside the container "
+                  f"(min {_show(c.min)}, max {_show(c.max)}) along "
+                  + ", ".join("xyz"[k] for k in outside) + "; move or shrink it")
+        if len(index) == 0:
+            _fail(scene.path, f"{label} mesh {_show(fluid.mesh)} holds no particles: it is "
+                  f"thinner than one particle spacing (2 * particle_radius = {d:.4g} m); "
+                  "make it larger or lower particle_radius")
+        points = origin + index * d
+        for j, box in enumerate(scene.fluid_boxes, 1):
+            if np.any(np.all((points > np.asarray(box.min)) & (points < np.asarray(box.max)),
+                             axis=1)):
+                _fail(scene.path, f"{_label('fluid_box', j)} and {label} overlap: fluid must "
+                      "not share volume")
+        for j, earlier in enumerate(taken, 1):
+            if _shares_rows(earlier, index):
+                _fail(scene.path, f"{_label('fluid_mesh', j)} and {label} overlap: fluid "
+                      "must not share volume")
+        taken.append(index)
+
+
+def _shares_rows(a: np.ndarray, b: np.ndarray) -> bool:
+    rows = np.dtype([("x", np.int64), ("y", np.int64), ("z", np.int64)])
+    return bool(len(np.intersect1d(np.ascontiguousarray(a).view(rows),
+                                   np.ascontiguousarray(b).view(rows))))
+
+
 def _check_count(scene: Scene) -> None:
     n = scene.particle_count
     if n > MAX_PARTICLES:
@@ -817,5 +933,5 @@ def _check_count(scene: Scene) -> None:
 
 
 _SCENE_CHECKS: tuple[Callable[[Scene], None], ...] = (
-    _check_iterations, _check_steps_per_frame, _check_container, _check_boxes,
-    _check_overlaps, _check_count)
+    _check_has_fluid, _check_iterations, _check_steps_per_frame, _check_container,
+    _check_boxes, _check_overlaps, _check_fluid_meshes, _check_count)
