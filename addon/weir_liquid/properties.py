@@ -1,0 +1,84 @@
+"""All add-on state, under one ``Object.weir`` PointerProperty."""
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+ROLES = [
+    ("NONE", "None", "Not part of the liquid simulation"),
+    ("DOMAIN", "Domain", "The container box: its bounds are the object's bounds"),
+    ("FLUID", "Fluid", "A closed mesh filled with liquid at rest"),
+    ("OBSTACLE", "Obstacle", "A static solid of any shape"),
+]
+METHODS = [
+    ("nie", "Paper (Nie et al.)", "Weighted boundary particles and a boundary force in the "
+     "pressure loop"),
+    ("ihmsen", "Baseline (Ihmsen et al.)", "The paper's baseline: direct forcing at solids"),
+]
+
+
+def _role_changed(settings: "WeirSettings", context: bpy.types.Context) -> None:
+    """A domain or a fluid source is drawn as a wireframe and not rendered:
+    the liquid is shown by the cache objects instead."""
+    obj = settings.id_data
+    hidden = settings.role in {"DOMAIN", "FLUID"}
+    obj.display_type = "WIRE" if hidden else "TEXTURED"
+    obj.hide_render = hidden
+
+
+class WeirSettings(bpy.types.PropertyGroup):
+    """An object's role, and for a domain its settings and bake state."""
+
+    role: EnumProperty(name="Role", items=ROLES, default="NONE", update=_role_changed)
+    initial_velocity: FloatVectorProperty(name="Initial Velocity", subtype="VELOCITY",
+                                          unit="VELOCITY", size=3)
+
+    particle_radius: FloatProperty(name="Particle Radius", default=0.025, min=1e-4,
+                                   soft_max=0.2, precision=4, unit="LENGTH",
+                                   description="Particles sit two radii apart")
+    time_step: FloatProperty(name="Time Step", default=0.002, min=1e-6, soft_max=0.01,
+                             precision=4, unit="TIME_ABSOLUTE",
+                             description="Constant solver time step in seconds")
+    frame_start: IntProperty(name="Start", default=1, description="First baked frame")
+    frame_end: IntProperty(name="End", default=50, description="Last baked frame")
+    method: EnumProperty(name="Method", items=METHODS, default="nie")
+    material_preset: StringProperty(name="Material", default="",
+                                    description="The last preset applied")
+    rest_density: FloatProperty(name="Rest Density", default=1000.0, min=1.0,
+                                description="kg/m^3")
+    viscosity: FloatProperty(name="Viscosity", default=0.01, min=0.0, max=1.0,
+                             description="XSPH smoothing, 0 (inviscid) to 1")
+    surface_tension: FloatProperty(name="Surface Tension", default=0.0, min=0.0,
+                                   description="Cohesion coefficient, 0 = none")
+    cache_dir: StringProperty(name="Cache", default="//weir_cache", subtype="DIR_PATH",
+                              description="Folder of the scene, meshes and baked frames")
+    write_particles: BoolProperty(name="Particles", default=True)
+    write_vdb: BoolProperty(name="VDB", default=False)
+    write_mesh: BoolProperty(name="Mesh", default=False)
+    threads: IntProperty(name="Threads", default=0, min=0, description="0 = all cores")
+
+    bake_status: StringProperty(name="Status", default="")
+    bake_progress: FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0,
+                                 subtype="FACTOR")
+    bake_frame: IntProperty(name="Frame", default=0)
+    bake_frames: IntProperty(name="Frames", default=0)
+    bake_eta: StringProperty(name="ETA", default="")
+    bake_message: StringProperty(name="Message", default="")
+
+
+CLASSES = (WeirSettings,)
+
+
+def register() -> None:
+    """Register the property group and ``Object.weir``."""
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.weir = PointerProperty(type=WeirSettings)
+
+
+def unregister() -> None:
+    """Remove ``Object.weir`` and the property group."""
+    del bpy.types.Object.weir
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

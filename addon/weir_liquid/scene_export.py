@@ -1,0 +1,142 @@
+"""A Blender scene's Weir objects as a scene TOML plus mesh files.
+
+Meshes are evaluated (modifiers applied), transformed to world space and
+scaled to metres (the scene's unit scale); Blender is Z up like Weir.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from .presets import single, toml_text
+
+#: Where in the cache folder the add-on writes the scene and its meshes.
+INPUT_DIR = "input"
+SCENE_FILE = "scene.toml"
+
+
+class ExportError(Exception):
+    """The Blender scene cannot become a Weir scene; the message says what to fix."""
+
+
+def cache_dir(domain: bpy.types.Object) -> Path:
+    """The domain's cache folder, absolute."""
+    settings = domain.weir
+    if not settings.cache_dir.strip():
+        raise ExportError(f"domain {domain.name!r} has no cache folder: set Cache in the "
+                          "Weir Liquid panel")
+    return Path(bpy.path.abspath(settings.cache_dir)).resolve()
+
+
+def objects_with_role(scene: bpy.types.Scene, role: str) -> list[bpy.types.Object]:
+    """The scene's objects of a role, in name order."""
+    return sorted((o for o in scene.objects if o.weir.role == role), key=lambda o: o.name)
+
+
+def world_triangles(obj: bpy.types.Object, depsgraph, unit: float) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluated mesh of ``obj`` in world space, metres: (n, 3) float64, (m, 3) int64."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        mesh.calc_loop_triangles()
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        tri = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tri)
+    finally:
+        evaluated.to_mesh_clear()
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    points = co.reshape(-1, 3).astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+    return points * unit, tri.reshape(-1, 3).astype(np.int64)
+
+
+def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Write an OBJ file (positions and 1-based triangles) atomically."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "w", encoding="ascii") as f:
+        np.savetxt(f, vertices, fmt="v %.9g %.9g %.9g")
+        np.savetxt(f, faces + 1, fmt="f %d %d %d")
+    os.replace(temporary, path)
+
+
+def domain_bounds(domain: bpy.types.Object, unit: float) -> tuple[list[float], list[float]]:
+    """World-space bounds of the domain's bounding box in metres."""
+    matrix = np.array(domain.matrix_world, dtype=np.float64)
+    corners = np.array([list(c) for c in domain.bound_box], dtype=np.float64)
+    world = (corners @ matrix[:3, :3].T + matrix[:3, 3]) * unit
+    return world.min(axis=0).round(9).tolist(), world.max(axis=0).round(9).tolist()
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+
+
+def scene_tables(scene: bpy.types.Scene, domain: bpy.types.Object) -> dict:
+    """The Weir scene of the domain's settings (without mesh files) as TOML tables."""
+    s = domain.weir
+    if s.frame_end < s.frame_start:
+        raise ExportError(f"domain {domain.name!r}: frame range {s.frame_start}-{s.frame_end} "
+                          "is empty; set End at or after Start")
+    unit = scene.unit_settings.scale_length
+    lo, hi = domain_bounds(domain, unit)
+    fps = scene.render.fps / scene.render.fps_base
+    return {
+        "simulation": {"particle_radius": single(s.particle_radius),
+                       "time_step": single(s.time_step), "fps": float(fps),
+                       "frames": s.frame_end - s.frame_start + 1, "threads": int(s.threads),
+                       "method": s.method, "surface_tension": single(s.surface_tension),
+                       "gravity": [single(g * unit) for g in scene.gravity]},
+        "fluid": {"rest_density": single(s.rest_density), "viscosity": single(s.viscosity)},
+        "container": {"min": lo, "max": hi},
+        "output": {"particles": bool(s.write_particles), "vdb": bool(s.write_vdb),
+                   "mesh": bool(s.write_mesh)},
+    }
+
+
+def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
+    """Write ``CACHE/input/scene.toml`` and the meshes it names; returns the TOML path.
+
+    Raises
+    ------
+    ExportError
+        No Fluid object, a Fluid or Obstacle that is not a mesh, or an empty frame range.
+    """
+    fluids = objects_with_role(scene, "FLUID")
+    obstacles = objects_with_role(scene, "OBSTACLE")
+    if not fluids:
+        raise ExportError("no Fluid object: mark a closed mesh as Fluid in the Weir Liquid "
+                          "panel (Physics tab)")
+    for obj in fluids + obstacles:
+        if obj.type != "MESH":
+            raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} is a "
+                              f"{obj.type.lower()}, not a mesh: convert it to a mesh")
+    tables = scene_tables(scene, domain)
+    folder = cache_dir(domain) / INPUT_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    unit = scene.unit_settings.scale_length
+    entries = {"fluid_mesh": [], "obstacle": []}
+    for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles)):
+        for obj in objects:
+            name = f"{kind}_{_safe(obj.name)}.obj"
+            vertices, faces = world_triangles(obj, depsgraph, unit)
+            if not len(faces):
+                raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} has no faces")
+            write_obj(folder / name, vertices, faces)
+            entry = {"mesh": name}
+            if kind == "fluid_mesh":
+                entry["velocity"] = [single(v * unit) for v in obj.weir.initial_velocity]
+            entries[kind].append(entry)
+    tables["fluid_mesh"] = entries["fluid_mesh"]
+    if entries["obstacle"]:
+        tables["obstacle"] = entries["obstacle"]
+    path = folder / SCENE_FILE
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(f"# Written by the Weir Liquid add-on from {domain.name!r}\n\n"
+                         + toml_text(tables), encoding="utf-8")
+    os.replace(temporary, path)
+    return path
