@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import subprocess
 import sys
 import time
 import tomllib
@@ -274,7 +275,12 @@ def test_bad_setting_is_reported_and_breaks_nothing(bpy_scene, blender, tmp_path
     bpy.context.scene.frame_set(2)
     assert len(bpy.data.objects["Tank.particles"].data.vertices) == 96
 
-    # Errors found before anything starts: no fluid, then no domain.
+    # Errors found before anything starts: a relative cache in an unsaved file,
+    # no fluid, then no domain.
+    domain.weir.cache_dir = "//weir_cache"
+    with pytest.raises(RuntimeError, match="not saved yet"):
+        bpy.ops.weir.bake()
+    domain.weir.cache_dir = str(cache)
     fluid.weir.role = "NONE"
     domain.weir.time_step = 0.002
     with pytest.raises(RuntimeError, match="no Fluid object"):
@@ -375,3 +381,40 @@ def test_cycles_cpu_render_shows_the_liquid(bpy_scene, blender, tmp_path):
     empty.pixels.foreach_get(pixels)
     rgb = pixels.reshape(-1, 4)[:, :3]
     assert ((rgb[:, 2] - rgb[:, 0]) > 0.1).mean() < 0.001
+
+
+HEADLESS = f"""
+import sys
+import bpy
+import addon_utils
+addon_utils.enable({MODULE!r}, default_set=True)
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+import {MODULE}.headless as headless
+headless.main()
+"""
+
+
+@pytest.mark.slow
+def test_headless_bake_of_a_blend_file(bpy_scene, blender, tmp_path):
+    bpy = bpy_scene
+    domain, _, _ = _liquid_scene(bpy, tmp_path / "unused", frames=2)
+    domain.weir.cache_dir = "//farm_cache"  # relative to the .blend, as artists set it
+    blend = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    env = dict(os.environ, BLENDER_USER_RESOURCES=os.environ["BLENDER_USER_RESOURCES"])
+    result = subprocess.run([sys.executable, "-c", HEADLESS, str(blend)], env=env,
+                            capture_output=True, text=True, timeout=BAKE_TIMEOUT)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Tank: frame 2/2" in result.stdout
+    cache = tmp_path / "farm_cache"
+    assert read_manifest(cache)["status"] == "complete"
+    assert sorted(p.name for p in cache.glob("frame_*.ply")) == ["frame_0001.ply",
+                                                                "frame_0002.ply"]
+
+    # A domain whose setting weir refuses exits 1 with weir's message on stderr.
+    domain.weir.time_step = 0.1
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    result = subprocess.run([sys.executable, "-c", HEADLESS, str(blend)], env=env,
+                            capture_output=True, text=True, timeout=BAKE_TIMEOUT)
+    assert result.returncode == 1
+    assert "weir: error:" in result.stderr and "longer than a frame" in result.stderr

@@ -46,7 +46,7 @@ def weir_python(preference: str = "") -> str:
     for where, value in (("the add-on preference", preference),
                          (f"${PYTHON_ENV}", os.environ.get(PYTHON_ENV, ""))):
         if value:
-            path = Path(bpy.path.abspath(value)).expanduser()
+            path = Path(value).expanduser()
             if not (path.is_file() and os.access(path, os.X_OK)):
                 raise WeirSetupError(f"Weir Python {str(path)!r} from {where} is not an "
                                      "executable file; point it at weir/.venv/bin/python")

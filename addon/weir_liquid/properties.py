@@ -5,6 +5,11 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+#: Blender 4.5+ warns about a "//" path unless the property says it supports one.
+_RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
+             if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
+             else set())
+
 ROLES = [
     ("NONE", "None", "Not part of the liquid simulation"),
     ("DOMAIN", "Domain", "The container box: its bounds are the object's bounds"),
@@ -52,6 +57,7 @@ class WeirSettings(bpy.types.PropertyGroup):
     surface_tension: FloatProperty(name="Surface Tension", default=0.0, min=0.0,
                                    description="Cohesion coefficient, 0 = none")
     cache_dir: StringProperty(name="Cache", default="//weir_cache", subtype="DIR_PATH",
+                              options=_RELATIVE,
                               description="Folder of the scene, meshes and baked frames")
     write_particles: BoolProperty(name="Particles", default=True)
     write_vdb: BoolProperty(name="VDB", default=False)

@@ -29,6 +29,10 @@ def cache_dir(domain: bpy.types.Object) -> Path:
     if not settings.cache_dir.strip():
         raise ExportError(f"domain {domain.name!r} has no cache folder: set Cache in the "
                           "Weir Liquid panel")
+    if settings.cache_dir.startswith("//") and not bpy.data.filepath:
+        raise ExportError(f"domain {domain.name!r}: the cache folder {settings.cache_dir!r} is "
+                          "relative to the .blend file, which is not saved yet: save the file "
+                          "or choose an absolute cache folder")
     return Path(bpy.path.abspath(settings.cache_dir)).resolve()
 
 
