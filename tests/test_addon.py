@@ -67,6 +67,7 @@ def bpy_scene(blender, tmp_path):
     scene.render.fps, scene.render.fps_base = 25, 1.0
     scene.frame_set(1)
     yield bpy
+    blender.bake_control.kill_all()  # a failed test leaves no bake running
 
 
 def _box(bpy, name: str, lo, hi):
@@ -217,6 +218,35 @@ def test_bake_through_the_operator_and_play_back(bpy_scene, blender, tmp_path):
     # Before the bake's first frame nothing is shown.
     bpy.context.scene.frame_set(0)
     assert particles.hide_render and bpy.data.objects["Tank.surface"].hide_render
+
+
+@pytest.mark.slow
+def test_scene_units_become_metres_and_back(bpy_scene, blender, tmp_path):
+    # In centimetres (unit scale 0.01) the same tank is 60 x 30 x 50 Blender units.
+    bpy = bpy_scene
+    bpy.context.scene.unit_settings.scale_length = 0.01
+    try:
+        cache = tmp_path / "cache"
+        domain, fluid, torus = _liquid_scene(bpy, cache, frames=1)
+        for obj in (domain, fluid, torus):
+            obj.location *= 100.0
+            obj.scale *= 100.0
+        domain.weir.particle_radius = 2.5
+        fluid.weir.initial_velocity = (50.0, 0.0, 0.0)
+        assert _bake(bpy, blender, domain)[-1].status == "complete", domain.weir.bake_message
+        scene = tomllib.loads((cache / "input" / "scene.toml").read_text())
+        np.testing.assert_allclose(scene["container"]["max"], [0.6, 0.3, 0.5], atol=1e-6)
+        assert scene["simulation"]["particle_radius"] == 0.025
+        assert scene["fluid_mesh"][0]["velocity"] == [0.5, 0.0, 0.0]
+        assert read_manifest(cache)["particles"] == 96
+        bpy.context.scene.frame_set(1)
+        ply = PlyData.read(str(cache / "frame_0001.ply"))["vertex"]
+        mesh = bpy.data.objects["Tank.particles"].data
+        np.testing.assert_allclose(_vertices(mesh)[:, 0], 100.0 * ply["x"], rtol=1e-6)
+        np.testing.assert_allclose(_attribute(mesh, "velocity", 3)[:, 0], 100.0 * ply["vx"],
+                                   rtol=1e-6)
+    finally:
+        bpy.context.scene.unit_settings.scale_length = 1.0
 
 
 @pytest.mark.slow

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from conftest import ROOT, SMALL_SCENE_PARTICLES
 from weir import cli
-from weir.scene import (Fluid, Obstacle, Output, Scene, SceneError, Simulation, load_scene,
-                        parse_scene)
+from weir.scene import (Fluid, FluidMesh, Obstacle, Output, Scene, SceneError, Simulation,
+                        load_scene, parse_scene)
 
 DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"
 
@@ -388,10 +389,15 @@ def test_readme_example_scene_shows_the_defaults(tmp_path):
     text = section.split("```toml\n")[1].split("```")[0]
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "bunny.obj").write_text("v 0 0 0\n")
+    # A closed fluid mesh beside the example's fluid box, inside its container.
+    trimesh.creation.box(bounds=[[0.5, 0.1, 0.1], [0.7, 0.3, 0.3]]).export(
+        tmp_path / "meshes" / "blob.obj")
     (tmp_path / "readme.toml").write_text(text)
     scene = load_scene(tmp_path / "readme.toml")
     assert scene.simulation == Simulation() and scene.fluid == Fluid()
     assert scene.obstacles[0] == Obstacle(mesh=scene.obstacles[0].mesh)
+    assert scene.fluid_meshes[0] == FluidMesh(mesh=scene.fluid_meshes[0].mesh)
+    assert len(scene.mesh_fills()[0]) == 8 ** 3
     assert scene.output == Output()
     assert scene.steps_per_frame == 40
 

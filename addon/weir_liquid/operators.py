@@ -1,6 +1,5 @@
 """Operators: bake, resume, cancel, presets, and showing the cache."""
-from __future__ import annotations
-
+import functools
 from pathlib import Path
 
 import bpy
@@ -20,6 +19,13 @@ def user_presets() -> Path:
 def preset_folders() -> list[Path]:
     """Shipped presets first, then the user's."""
     return [presets.BUILTIN, user_presets()]
+
+
+def _poll_timer(domain_name: str) -> float | None:
+    """``bpy.app.timers`` callback: poll until the bake ends."""
+    domain = bpy.data.objects.get(domain_name)
+    state = bake_control.poll(bpy.context, domain) if domain is not None else None
+    return POLL_INTERVAL if state is not None and not state.finished else None
 
 
 class WEIR_OT_bake(bpy.types.Operator):
@@ -58,6 +64,9 @@ class WEIR_OT_bake(bpy.types.Operator):
         if domain is None:
             return {"CANCELLED"}
         if not self.wait:
+            if not bpy.app.background:  # run from a script in the UI: no modal handler polls
+                bpy.app.timers.register(functools.partial(_poll_timer, domain.name),
+                                        first_interval=POLL_INTERVAL)
             return {"FINISHED"}
         job = bake_control.JOBS[domain.name]
         job.wait(interval=POLL_INTERVAL)

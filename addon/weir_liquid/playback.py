@@ -92,17 +92,22 @@ def _set_attribute(mesh: bpy.types.Mesh, name: str, kind: str, values: np.ndarra
     attribute.data.foreach_set(field, np.ascontiguousarray(values, dtype=np.float32).ravel())
 
 
-def show_particles(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
-    """Load a particle frame into ``D.particles``."""
+def _per_unit(scene: bpy.types.Scene) -> float:
+    """Blender units per metre: the cache is in metres."""
+    return 1.0 / scene.unit_settings.scale_length
+
+
+def show_particles(domain: bpy.types.Object, path: Path, scale: float = 1.0) -> bpy.types.Object:
+    """Load a particle frame into ``D.particles``; ``scale`` is Blender units per metre."""
     vertices, _ = read_ply(path)
     obj = _mesh_object(domain, "particles")
     mesh = obj.data
     mesh.clear_geometry()
-    positions = np.column_stack([vertices["x"], vertices["y"], vertices["z"]])
+    positions = np.column_stack([vertices["x"], vertices["y"], vertices["z"]]) * scale
     mesh.vertices.add(len(positions))
     mesh.vertices.foreach_set("co", positions.astype(np.float32).ravel())
     if "vx" in vertices:
-        velocity = np.column_stack([vertices["vx"], vertices["vy"], vertices["vz"]])
+        velocity = np.column_stack([vertices["vx"], vertices["vy"], vertices["vz"]]) * scale
         _set_attribute(mesh, "velocity", "FLOAT_VECTOR", velocity)
     for name in ("density", "pressure"):
         if name in vertices:
@@ -117,8 +122,8 @@ def show_particles(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
     return obj
 
 
-def show_surface(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
-    """Load a surface mesh frame (PLY or OBJ) into ``D.surface``."""
+def show_surface(domain: bpy.types.Object, path: Path, scale: float = 1.0) -> bpy.types.Object:
+    """Load a surface mesh frame (PLY or OBJ) into ``D.surface``; ``scale`` as above."""
     if path.suffix == ".obj":
         positions, faces = read_obj(path)
         vertices = {}
@@ -130,21 +135,21 @@ def show_surface(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
     mesh = obj.data
     mesh.clear_geometry()
     mesh.vertices.add(len(positions))
-    mesh.vertices.foreach_set("co", np.ascontiguousarray(positions, np.float32).ravel())
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(positions * scale, np.float32).ravel())
     mesh.loops.add(faces.size)
     mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
     mesh.polygons.add(len(faces))
     mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
     if "vx" in vertices:
-        velocity = np.column_stack([vertices["vx"], vertices["vy"], vertices["vz"]])
+        velocity = np.column_stack([vertices["vx"], vertices["vy"], vertices["vz"]]) * scale
         _set_attribute(mesh, "velocity", "FLOAT_VECTOR", velocity)
     mesh.update()
     obj.hide_viewport = obj.hide_render = False
     return obj
 
 
-def show_volume(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
-    """Point ``D.volume`` at a frame's .vdb file."""
+def show_volume(domain: bpy.types.Object, path: Path, scale: float = 1.0) -> bpy.types.Object:
+    """Point ``D.volume`` at a frame's .vdb file, scaled to Blender units."""
     name = domain.name + SUFFIXES["vdb"]
     obj = bpy.data.objects.get(name)
     if obj is None:
@@ -152,6 +157,7 @@ def show_volume(domain: bpy.types.Object, path: Path) -> bpy.types.Object:
     volume = obj.data
     if bpy.path.abspath(volume.filepath) != str(path):
         volume.filepath = str(path)
+    obj.scale = (scale, scale, scale)
     obj.hide_viewport = obj.hide_render = False
     return obj
 
@@ -182,7 +188,7 @@ def load_frame(scene: bpy.types.Scene, domain: bpy.types.Object) -> dict[str, bp
         path = folder / files[kind] if kind in files else None
         if path is not None and path.is_file():
             try:
-                shown[kind] = loader(domain, path)
+                shown[kind] = loader(domain, path, _per_unit(scene))
             except CacheError as e:
                 domain.weir.bake_message = str(e)
     _hide(domain, [k for k in SUFFIXES if k not in shown])

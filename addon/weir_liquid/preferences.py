@@ -1,6 +1,4 @@
 """Where Weir's Python environment is."""
-from __future__ import annotations
-
 import importlib.util
 import os
 import sys
@@ -57,7 +55,7 @@ def weir_python(preference: str = "") -> str:
                          "Preferences > Add-ons > Weir Liquid to weir/.venv/bin/python")
 
 
-def preferences(context: bpy.types.Context) -> WeirPreferences | None:
+def preferences(context: bpy.types.Context) -> "WeirPreferences | None":
     """This add-on's preferences, or None when it is not enabled as an add-on."""
     addon = context.preferences.addons.get(__package__)
     return addon.preferences if addon else None

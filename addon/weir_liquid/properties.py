@@ -1,6 +1,4 @@
 """All add-on state, under one ``Object.weir`` PointerProperty."""
-from __future__ import annotations
-
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)

@@ -89,7 +89,7 @@ def scene_tables(scene: bpy.types.Scene, domain: bpy.types.Object) -> dict:
     lo, hi = domain_bounds(domain, unit)
     fps = scene.render.fps / scene.render.fps_base
     return {
-        "simulation": {"particle_radius": single(s.particle_radius),
+        "simulation": {"particle_radius": single(s.particle_radius * unit),
                        "time_step": single(s.time_step), "fps": float(fps),
                        "frames": s.frame_end - s.frame_start + 1, "threads": int(s.threads),
                        "method": s.method, "surface_tension": single(s.surface_tension),
