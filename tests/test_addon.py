@@ -9,6 +9,7 @@ operator calls on each timer event.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import subprocess
 import sys
@@ -448,3 +449,47 @@ def test_headless_bake_of_a_blend_file(bpy_scene, blender, tmp_path):
                             capture_output=True, text=True, timeout=BAKE_TIMEOUT)
     assert result.returncode == 1
     assert "weir: error:" in result.stderr and "longer than a frame" in result.stderr
+
+
+def _addon_module(name: str):
+    """A bpy-free module of the add-on, imported from its file (no Blender needed)."""
+    spec = importlib.util.spec_from_file_location(
+        f"weir_liquid_{name}", ROOT / "addon" / "weir_liquid" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj"])
+def test_cache_reader_reads_what_weir_writes(tmp_path, suffix):
+    from weir import ply, vdb
+
+    cache = _addon_module("cache")
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(0.0, 0.2, (300, 3))
+    velocities = rng.normal(0.0, 1.0, (300, 3))
+    density = rng.uniform(900.0, 1100.0, 300)
+    frame = tmp_path / "frame_0001.ply"
+    ply.write_ply(frame, ply.particle_vertices(positions.T, velocities.T, density,
+                                               np.zeros(300), np.arange(300)))
+    vertices, faces = cache.read_ply(frame)
+    assert faces is None
+    np.testing.assert_array_equal(vertices["x"], positions[:, 0].astype(np.float32))
+    np.testing.assert_array_equal(vertices["density"], density.astype(np.float32))
+    np.testing.assert_array_equal(vertices["id"], np.arange(300))
+
+    surface = tmp_path / f"surface{suffix}"
+    vdb.write_surface_mesh(surface, positions.astype(np.float32),
+                           velocities.astype(np.float32), 0.025, 0.0125)
+    import trimesh
+
+    expected = trimesh.load(str(surface), force="mesh", process=False)
+    if suffix == ".ply":
+        vertices, faces = cache.read_ply(surface)
+        points = np.column_stack([vertices["x"], vertices["y"], vertices["z"]])
+        assert {"vx", "vy", "vz"} <= set(vertices)
+    else:
+        points, faces = cache.read_obj(surface)
+    assert len(faces) == len(expected.faces) > 100
+    np.testing.assert_allclose(points, expected.vertices, atol=1e-6)
+    np.testing.assert_array_equal(faces, expected.faces)
