@@ -54,7 +54,10 @@ def start(context: bpy.types.Context, domain: bpy.types.Object, resume: bool = F
         out = cache_dir(domain)
     except (WeirSetupError, ExportError, OSError) as e:
         raise BakeError(str(e)) from e
-    job = BakeJob(command(python, str(scene_file), str(out), resume), cwd=str(out))
+    try:
+        job = BakeJob(command(python, str(scene_file), str(out), resume), cwd=str(out))
+    except OSError as e:
+        raise BakeError(f"cannot run Weir's Python {python}: {e.strerror}") from e
     JOBS[domain.name] = job
     s = domain.weir
     s.bake_status, s.bake_progress, s.bake_frame, s.bake_eta = "running", 0.0, 0, ""
