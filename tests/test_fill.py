@@ -107,6 +107,7 @@ def test_boxes_and_meshes_combine(tmp_path, write_scene):
     ("open", ["[[fluid_mesh]] #1", "not a closed mesh", "close it"]),
     ("outside", ["[[fluid_mesh]] #1", "is not inside the container", "along x", "move or shrink"]),
     ("tiny", ["[[fluid_mesh]] #1", "holds no particles", "lower particle_radius"]),
+    ("huge", ["[[fluid_mesh]] #1", "lattice points", "increase [simulation] particle_radius"]),
     ("box overlap", ["[[fluid_box]] #1 and [[fluid_mesh]] #1 overlap"]),
     ("mesh overlap", ["[[fluid_mesh]] #1 and [[fluid_mesh]] #2 overlap"]),
     ("missing", ["[[fluid_mesh]] #1 mesh \"nothing.obj\": file not found"]),
@@ -126,6 +127,8 @@ def test_bad_fluid_meshes_are_refused_with_the_reason(tmp_path, write_scene, cas
         scene["fluid_mesh"][0]["translation"] = [0.5, 0.0, 0.0]
     elif case == "tiny":
         scene["fluid_mesh"][0]["scale"] = 0.1
+    elif case == "huge":
+        scene["simulation"]["particle_radius"] = 1e-4
     elif case == "box overlap":
         scene["fluid_box"] = [{"min": [0.0, 0.0, 0.0], "max": [0.2, 0.2, 0.2]}]
     elif case == "mesh overlap":

@@ -22,6 +22,9 @@ from .errors import WeirError
 
 #: Lattice points tested per chunk, to bound memory on large meshes.
 CHUNK = 1_000_000
+#: Refuse to test more lattice points than this (minutes of work, and more
+#: particles than fit in memory): the spacing is far too small for the mesh.
+MAX_LATTICE_POINTS = 100_000_000
 
 
 class FillError(WeirError):
@@ -78,6 +81,10 @@ def fill_indices(mesh, origin: Sequence[float], spacing: float) -> np.ndarray:
     first, last = lattice_range(bounds[0], bounds[1], origin, spacing)
     shape = np.maximum(last - first + 1, 0)
     total = int(np.prod(shape))
+    if total > MAX_LATTICE_POINTS:
+        raise FillError(f"its bounding box holds {total:,} lattice points at spacing "
+                        f"{spacing:.4g} m, more than {MAX_LATTICE_POINTS:,}: increase "
+                        "[simulation] particle_radius or shrink the mesh")
     if total == 0:
         return np.zeros((0, 3), dtype=np.int64)
     test = RayCrossings(mesh)
