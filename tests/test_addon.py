@@ -411,7 +411,9 @@ def test_cycles_cpu_render_shows_the_liquid(bpy_scene, blender, tmp_path):
     empty = bpy.data.images.load(str(tmp_path / "empty.png"))
     empty.pixels.foreach_get(pixels)
     rgb = pixels.reshape(-1, 4)[:, :3]
-    assert ((rgb[:, 2] - rgb[:, 0]) > 0.1).mean() < 0.001
+    blue = ((rgb[:, 2] - rgb[:, 0]) > 0.1).mean()
+    print(f"without the cache: blue pixels {blue:.3%}")
+    assert blue < 0.001
 
 
 HEADLESS = f"""
