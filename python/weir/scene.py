@@ -338,7 +338,7 @@ class Output:
     mesh_format : str
         "ply" (binary, with per-vertex velocity) or "obj".
     voxel_size : float
-        VDB and mesh voxel size in m; 0 = derived from the particle radius.
+        VDB and mesh voxel size in m; 0 = the particle radius.
     state_every : int
         Frames between resume snapshots (``state/``), >= 1.
     """

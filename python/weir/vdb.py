@@ -51,23 +51,21 @@ def _lib():
 
 
 def default_voxel_size(radius: float) -> float:
-    """Voxel size in m for particles of radius ``radius`` m: r / 2.
+    """Voxel size in m for particles of radius ``radius`` m: r.
 
-    The surface rasterises spheres of radius 2r (4 voxels at r / 2) and
-    erodes them by r (2 voxels, inside the 3-voxel band), so the particle
-    spacing 2r spans 4 voxels. Measured on a lattice sphere of radius 16 r
-    (tests/test_vdb.py): at r / 2 the surface passes within 0.25 voxel of
-    the outermost particles' balls (median 0.07) and the mesh holds the
-    particles' rest volume within 3.5 %; at r (half the spacing) it cuts
-    up to 0.37 r into them and the volume is 4.5 % short, for a third of the
-    time (100K particles, .vdb and mesh together: 4.6-7.3 s at r / 2,
-    1.5-1.9 s at r). Pass voxel_size = r where speed matters more. The C++
-    side refuses voxels above 4/3 r (ParticlesToLevelSet skips spheres under
-    1.5 voxels) and below r / 50 (it skips spheres over 100 voxels).
+    The particle spacing 2r spans 2 voxels. Measured on a lattice sphere of
+    radius 16 r (tests/test_vdb.py): at r the surface cuts at most 0.23 r
+    into the outermost particles' balls (median 0.12 r off) and the mesh
+    holds the particles' rest volume within 2.6 %; at r / 2, 0.06 r (median
+    0.02 r) and 3.4 %, for about four times the time and file size (96K
+    particles of a dam break, .vdb and mesh together, bench/
+    bench_export_share.py: about 5 % of the simulation time per frame at r,
+    15-20 % at r / 2). Pass voxel_size = r / 2 for close-ups. The C++ side
+    refuses voxels above 4/3 r and below r / 8.
     """
     if not radius > 0:
         raise WeirError(f"particle radius must be positive, got {radius}")
-    return radius / 2.0
+    return radius
 
 
 def _particles(positions, velocities, density, ids, radius: float, voxel_size: float, keep: list):
