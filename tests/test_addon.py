@@ -353,6 +353,19 @@ def test_presets_set_the_properties_they_name(bpy_scene, blender, tmp_path):
     assert bpy.ops.weir.preset_apply(filepath=str(saved)) == {"FINISHED"}
     assert domain.weir.viscosity == pytest.approx(0.25) and domain.weir.method == "ihmsen"
 
+    # Presets are in metres; a scene in centimetres (unit scale 0.01) shows
+    # the radius in its own units, and saves it back in metres.
+    bpy.context.scene.unit_settings.scale_length = 0.01
+    try:
+        assert bpy.ops.weir.preset_apply(filepath=str(found["scenes", "dam_break"])) == {"FINISHED"}
+        assert domain.weir.particle_radius == pytest.approx(1.25)
+        assert bpy.ops.weir.preset_save(name="in cm", kind="scenes") == {"FINISHED"}
+        saved = tomllib.loads((blender.operators.user_presets() / "scenes" / "in cm.toml")
+                              .read_text())
+        assert saved["simulation"]["particle_radius"] == pytest.approx(0.0125)
+    finally:
+        bpy.context.scene.unit_settings.scale_length = 1.0
+
     with pytest.raises(RuntimeError, match="preset name"):
         bpy.ops.weir.preset_save(name="../escape", kind="scenes")
 

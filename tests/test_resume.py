@@ -232,3 +232,12 @@ def test_a_new_bake_replaces_state_vdb_and_mesh(scene_file, tmp_path):
     assert [p.name for p in (out / "state").iterdir()] == ["state_0001.npz"]
     assert (out / "notes.txt").read_text() == "mine"
     assert names(out) == ["frame_0001.ply"]
+
+
+def test_bakes_from_before_fluid_meshes_keep_their_scene_hash(scene_file):
+    params = load_scene(scene_file).to_dict()
+    assert params["fluid_mesh"] == []
+    older = {k: v for k, v in params.items() if k != "fluid_mesh"}
+    assert state.scene_hash(older) == state.scene_hash(params)
+    with_mesh = dict(params, fluid_mesh=[{"mesh": "blob.obj", "scale": 1.0}])
+    assert state.scene_hash(with_mesh) != state.scene_hash(params)

@@ -143,7 +143,8 @@ class WEIR_OT_preset_apply(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             domain = bake_control.find_domain(context)
-            values = presets.read_preset(self.filepath)
+            values = presets.read_preset(self.filepath,
+                                         context.scene.unit_settings.scale_length)
         except (bake_control.BakeError, presets.PresetError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -182,7 +183,8 @@ class WEIR_OT_preset_save(bpy.types.Operator):
                 else set(presets.KEYS.values()))
         values = {name: getattr(domain.weir, name) for name in keep}
         try:
-            path = presets.write_preset(user_presets(), self.kind, self.name, values)
+            path = presets.write_preset(user_presets(), self.kind, self.name, values,
+                                        context.scene.unit_settings.scale_length)
         except (presets.PresetError, OSError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

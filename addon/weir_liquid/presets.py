@@ -27,6 +27,9 @@ KEYS: dict[tuple[str, str], str] = {
     ("output", "vdb"): "write_vdb",
     ("output", "mesh"): "write_mesh",
 }
+#: Domain properties that are lengths: metres in a preset, Blender units on
+#: the domain (metres = units * the scene's unit scale).
+LENGTHS = frozenset({"particle_radius"})
 #: Folder of the presets shipped inside the add-on.
 BUILTIN = Path(__file__).resolve().parent / "presets"
 #: Preset kinds, the sub-folders of a presets folder.
@@ -48,8 +51,9 @@ def list_presets(folders: Iterable[Path]) -> list[tuple[str, str, Path]]:
     return found
 
 
-def read_preset(path: str | os.PathLike) -> dict[str, Any]:
-    """Domain property -> value for the keys of ``KEYS`` in a preset file."""
+def read_preset(path: str | os.PathLike, unit: float = 1.0) -> dict[str, Any]:
+    """Domain property -> value for the keys of ``KEYS`` in a preset file;
+    lengths in Blender units of ``unit`` metres."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -59,7 +63,10 @@ def read_preset(path: str | os.PathLike) -> dict[str, Any]:
     for (table, key), prop in KEYS.items():
         section = data.get(table)
         if isinstance(section, dict) and key in section:
-            values[prop] = section[key]
+            value = section[key]
+            if prop in LENGTHS and isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = value / unit
+            values[prop] = value
     if not values:
         raise PresetError(f"preset {path}: sets none of the domain's settings (it needs keys "
                           "such as [simulation] particle_radius or [fluid] viscosity)")
@@ -67,15 +74,16 @@ def read_preset(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def write_preset(folder: str | os.PathLike, kind: str, name: str,
-                 values: dict[str, Any]) -> Path:
-    """Write domain property values as ``folder/kind/name.toml``; returns the path."""
+                 values: dict[str, Any], unit: float = 1.0) -> Path:
+    """Write domain property values (lengths in Blender units of ``unit``
+    metres) as ``folder/kind/name.toml``, in metres; returns the path."""
     if not _NAME.match(name):
         raise PresetError(f"preset name {name!r}: use letters, digits, spaces, '_', '-' or "
                           "'.', starting with a letter or digit")
     tables: dict[str, dict[str, Any]] = {}
     for (table, key), prop in KEYS.items():
         if prop in values:
-            value = values[prop]
+            value = values[prop] * unit if prop in LENGTHS else values[prop]
             tables.setdefault(table, {})[key] = single(value) if isinstance(value, float) else value
     path = Path(folder) / kind / f"{name}.toml"
     path.parent.mkdir(parents=True, exist_ok=True)

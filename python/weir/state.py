@@ -33,6 +33,9 @@ _ARRAYS = ("pos", "vel", "density", "pressure", "ids")
 #: checked apart so that the message can say so; the [resolution.NAME]
 #: tables (the one applied is in [simulation] already).
 _FREE_KEYS = {"output": None, "resolution": None, "simulation": ("frames", "threads")}
+# Tables added to the scene format later: left out when empty, so that bakes
+# made before them still resume.
+_LATER_TABLES = ("fluid_mesh",)
 
 
 @dataclass(frozen=True)
@@ -75,7 +78,7 @@ def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
     out = {}
     for table, value in parameters.items():
         free = _FREE_KEYS.get(table, ())
-        if free is None:
+        if free is None or (table in _LATER_TABLES and not value):
             continue
         out[table] = ({k: v for k, v in value.items() if k not in free}
                       if isinstance(value, dict) else value)
