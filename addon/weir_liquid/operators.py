@@ -21,6 +21,15 @@ def preset_folders() -> list[Path]:
     return [presets.BUILTIN, user_presets()]
 
 
+def _domain(op: bpy.types.Operator, context: bpy.types.Context) -> bpy.types.Object | None:
+    """The scene's Weir domain, or None after reporting why there is none."""
+    try:
+        return bake_control.find_domain(context)
+    except bake_control.BakeError as e:
+        op.report({"ERROR"}, str(e))
+        return None
+
+
 def _poll_timer(domain_name: str) -> float | None:
     """``bpy.app.timers`` callback: poll until the bake ends."""
     domain = bpy.data.objects.get(domain_name)
@@ -104,10 +113,8 @@ class WEIR_OT_cancel(bpy.types.Operator):
     bl_label = "Cancel Bake"
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            domain = bake_control.find_domain(context)
-        except bake_control.BakeError as e:
-            self.report({"ERROR"}, str(e))
+        domain = _domain(self, context)
+        if domain is None:
             return {"CANCELLED"}
         if not bake_control.cancel(domain):
             self.report({"WARNING"}, f"{domain.name!r} is not baking")
@@ -122,10 +129,8 @@ class WEIR_OT_show_frame(bpy.types.Operator):
     bl_label = "Reload Cache"
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            domain = bake_control.find_domain(context)
-        except bake_control.BakeError as e:
-            self.report({"ERROR"}, str(e))
+        domain = _domain(self, context)
+        if domain is None:
             return {"CANCELLED"}
         playback.load_frame(context.scene, domain)
         return {"FINISHED"}
@@ -174,10 +179,8 @@ class WEIR_OT_preset_save(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            domain = bake_control.find_domain(context)
-        except bake_control.BakeError as e:
-            self.report({"ERROR"}, str(e))
+        domain = _domain(self, context)
+        if domain is None:
             return {"CANCELLED"}
         keep = ({"rest_density", "viscosity", "surface_tension"} if self.kind == "materials"
                 else set(presets.KEYS.values()))
