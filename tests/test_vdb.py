@@ -179,6 +179,22 @@ def test_surface_mesh_is_closed_and_holds_the_particles_volume(files, cloud, dx)
     assert radii.max() <= R_SPHERE + R_PARTICLE + 0.5 * dx
 
 
+def test_a_lone_particle_keeps_its_own_droplet(cloud, dx, tmp_path):
+    """Spray: the closing leaves a lone particle its ball of radius r, a body
+    of its own, which the voxels resolve well at r / 2 and barely at r."""
+    trimesh = pytest.importorskip("trimesh")
+    drop = np.array([R_SPHERE + 10 * R_PARTICLE, 0.0, 0.0], np.float32)
+    pos = np.ascontiguousarray(np.vstack([cloud["positions"], drop]), np.float32)
+    vdb.write_surface_mesh(tmp_path / "m.ply", pos, np.zeros_like(pos), R_PARTICLE, dx)
+    bodies = trimesh.load(tmp_path / "m.ply").split(only_watertight=True)
+    assert len(bodies) == 2
+    droplet = min(bodies, key=lambda b: b.volume)
+    assert np.linalg.norm(droplet.vertices - drop, axis=1).max() <= R_PARTICLE * 1.001
+    ball = 4 / 3 * np.pi * R_PARTICLE ** 3
+    # measured: 0.72 of the ball at voxel r / 2, 0.08 at voxel r (one voxel radius)
+    assert droplet.volume >= (0.6 if dx <= FINE else 0.05) * ball
+
+
 def test_ply_has_per_vertex_velocity_and_obj_the_same_mesh(files):
     plyfile = pytest.importorskip("plyfile")
     trimesh = pytest.importorskip("trimesh")

@@ -60,7 +60,9 @@ def default_voxel_size(radius: float) -> float:
     0.02 r) and 3.4 %, for about four times the time and file size (96K
     particles of a dam break, .vdb and mesh together, bench/
     bench_export_share.py: about 5 % of the simulation time per frame at r,
-    15-20 % at r / 2). Pass voxel_size = r / 2 for close-ups. The C++ side
+    15-20 % at r / 2). A lone particle (spray) keeps a droplet of radius r,
+    one voxel at r: it keeps 8 % of its volume there, 72 % at r / 2. Pass
+    voxel_size = r / 2 for close-ups and spray. The C++ side
     refuses voxels above 4/3 r and below r / 8.
     """
     if not radius > 0:
