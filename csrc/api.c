@@ -60,6 +60,24 @@ static int check_params(const weir_params *p)
     return 0;
 }
 
+/* The per-thread segment tables of a neighbour list; 1 on success. */
+static int segments_new(nlist_t *nl, int threads)
+{
+    nl->base = calloc((size_t)threads, sizeof(int64_t));
+    nl->room = calloc((size_t)threads, sizeof(int64_t));
+    nl->used = calloc((size_t)threads, sizeof(int64_t));
+    return nl->base && nl->room && nl->used;
+}
+
+static void nlist_free(nlist_t *nl)
+{
+    free(nl->offsets);
+    free(nl->indices);
+    free(nl->base);
+    free(nl->room);
+    free(nl->used);
+}
+
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
 {
     if (check_params(params))
@@ -88,7 +106,11 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->bnl.offsets = calloc(capacity + 1, sizeof(int32_t));
     s->bnl.cap = 1024;
     s->bnl.indices = malloc(sizeof(int32_t) * s->bnl.cap);
-    if (!s->partial || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets || !s->bnl.indices) {
+    int ok = segments_new(&s->nl, s->threads) && segments_new(&s->bnl, s->threads);
+    s->cand = calloc((size_t)s->threads, sizeof(cand_t));
+    ok = ok && s->cand;
+    if (!ok || !s->partial || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets
+        || !s->bnl.indices) {
         weir_set_error("out of memory for %lld particles", (long long)capacity);
         weir_sim_free(s);
         return NULL;
@@ -105,10 +127,13 @@ void weir_sim_free(weir_sim *s)
     if (!s)
         return;
     grid_free(&s->grid);
-    free(s->nl.offsets);
-    free(s->nl.indices);
-    free(s->bnl.offsets);
-    free(s->bnl.indices);
+    nlist_free(&s->nl);
+    nlist_free(&s->bnl);
+    for (int t = 0; s->cand && t < s->threads; t++) {
+        free(s->cand[t].x);
+        free(s->cand[t].j);
+    }
+    free(s->cand);
     free(s->bstart);
     free(s->partial);
     free(s);

@@ -9,7 +9,10 @@
  * of particles with its own cursors, so the sort is parallel, stable and the
  * same for every thread count. The neighbour list (CSR, self excluded) is built from
  * the positions at the start of the step and reused by all PCISPH iterations,
- * as the paper does (section 4.1).
+ * as the paper does (section 4.1). It is built in one pass: the particles of
+ * a cell share one gathered copy of the candidates in the 27 cells around
+ * it, tested in a vectorised loop, and each thread writes its chunk's lists
+ * into its own segment of the index array; the segments are then closed up.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -182,109 +185,240 @@ void grid_sort(weir_sim *s, weir_particles *p)
     memcpy(p->id, itmp, sizeof(int32_t) * n);
 }
 
-/* Visit the particles j != skip of src (sorted by cell, cell ranges in
- * start) with |x - x_j| < h. With fill == 0 only count them; else write
- * them to out. With wsum, add W(|x - x_j|) to it. Returns the count. */
-static inline int32_t scan_cells(const grid_t *g, const int32_t *start, const float *sx,
-                                 const float *sy, const float *sz, float xi, float yi, float zi,
-                                 int64_t skip, float h2, int32_t *out, int fill,
-                                 const kernel_t *ker, float *wsum)
+static inline int32_t cell_rank(const grid_t *g, int32_t ix, int32_t iy, int32_t iz)
 {
-    int32_t cx = cell_coord(g, xi, 0), cy = cell_coord(g, yi, 1), cz = cell_coord(g, zi, 2);
-    int32_t count = 0;
-    for (int32_t iz = cz - 1; iz <= cz + 1; iz++) {
-        if (iz < 0 || iz >= g->dims[2])
-            continue;
-        for (int32_t iy = cy - 1; iy <= cy + 1; iy++) {
-            if (iy < 0 || iy >= g->dims[1])
-                continue;
-            for (int32_t ix = cx - 1; ix <= cx + 1; ix++) {
-                if (ix < 0 || ix >= g->dims[0])
-                    continue;
-                int32_t r = g->rank[cell_linear(g, ix, iy, iz)];
-                for (int32_t j = start[r]; j < start[r + 1]; j++) {
-                    float dx = xi - sx[j], dy = yi - sy[j], dz = zi - sz[j];
-                    float d2 = dx * dx + dy * dy + dz * dz;
-                    if (d2 < h2 && j != skip) {
-                        if (fill)
-                            out[count] = j;
-                        if (wsum)
-                            *wsum += kernel_w(ker, sqrtf(d2));
-                        count++;
-                    }
-                }
+    return g->rank[cell_linear(g, ix, iy, iz)];
+}
+
+/* Gather into c the particles of src (sorted by cell, cell ranges in start)
+ * in the 3 x 3 x 3 cells around cell (cx, cy, cz), in z, y, x order of the
+ * cells: the candidates shared by all the particles of that cell. Returns
+ * their number, or -1 if the buffer could not grow. */
+static int64_t gather_cells(const grid_t *g, const int32_t *start, const float *sx,
+                            const float *sy, const float *sz, int32_t cx, int32_t cy,
+                            int32_t cz, cand_t *c)
+{
+    int32_t x0 = cx > 0 ? cx - 1 : 0, x1 = cx + 1 < g->dims[0] ? cx + 1 : cx;
+    int32_t y0 = cy > 0 ? cy - 1 : 0, y1 = cy + 1 < g->dims[1] ? cy + 1 : cy;
+    int32_t z0 = cz > 0 ? cz - 1 : 0, z1 = cz + 1 < g->dims[2] ? cz + 1 : cz;
+    int32_t lo[27], hi[27];
+    int nr = 0;
+    int64_t m = 0;
+    for (int32_t iz = z0; iz <= z1; iz++)
+        for (int32_t iy = y0; iy <= y1; iy++)
+            for (int32_t ix = x0; ix <= x1; ix++) {
+                int32_t r = cell_rank(g, ix, iy, iz);
+                lo[nr] = start[r];
+                hi[nr] = start[r + 1];
+                m += hi[nr] - lo[nr];
+                nr++;
             }
-        }
+    if (m > c->cap) {
+        int64_t cap = m + m / 2 + 256;
+        float *f = realloc(c->x, sizeof(float) * 3 * cap);
+        int32_t *j = f ? realloc(c->j, sizeof(int32_t) * 2 * cap) : NULL;
+        if (f)
+            c->x = f;
+        if (j)
+            c->j = j;
+        if (!f || !j)
+            return -1;
+        c->cap = cap;
     }
+    float *x = c->x, *y = x + c->cap, *z = y + c->cap;
+    int32_t *idx = c->j;
+    int64_t k = 0;
+    for (int q = 0; q < nr; q++)
+        for (int32_t j = lo[q]; j < hi[q]; j++, k++) {
+            x[k] = sx[j];
+            y[k] = sy[j];
+            z[k] = sz[j];
+            idx[k] = j;
+        }
+    return m;
+}
+
+/* Write the candidates j != skip of c (m of them) with |x - x_j| < h to
+ * out[0..room); returns their count. Distances go to a hit mask in a loop
+ * the compiler vectorises; if all m fit in the room the mask is compacted
+ * branch-free (every candidate stored, the cursor moves on a hit), else hits
+ * past the room are counted, not stored, and *over is set. */
+static inline int64_t select_near(const cand_t *c, int64_t m, float xi, float yi, float zi,
+                                  int32_t skip, float h2, int32_t *out, int64_t room, int *over)
+{
+    const float *restrict x = c->x, *restrict y = x + c->cap, *restrict z = y + c->cap;
+    const int32_t *restrict idx = c->j;
+    int32_t *restrict hit = c->j + c->cap;
+    for (int64_t k = 0; k < m; k++) {
+        float dx = xi - x[k], dy = yi - y[k], dz = zi - z[k];
+        hit[k] = (dx * dx + dy * dy + dz * dz < h2) & (idx[k] != skip);
+    }
+    int64_t count = 0;
+    if (m <= room) {
+        for (int64_t k = 0; k < m; k++) {
+            out[count] = idx[k];
+            count += hit[k];
+        }
+        return count;
+    }
+    for (int64_t k = 0; k < m; k++)
+        if (hit[k]) {
+            if (count < room)
+                out[count] = idx[k];
+            else
+                *over = 1;
+            count++;
+        }
     return count;
 }
 
-/* In-place inclusive prefix sum of a[0..n) in two parallel passes (each
- * thread sums its chunk, then adds the totals of the chunks before it);
- * part holds one slot per thread. Returns the total; entries that would
- * pass INT32_MAX are left wrapped, the caller refuses such totals. */
-static int64_t prefix_sum(int32_t *a, int64_t n, double *part, int threads)
+/* Sum of W(|x - x_j|) over the particles j != skip of src within h. */
+static float scan_wsum(const grid_t *g, const int32_t *start, const float *sx, const float *sy,
+                       const float *sz, float xi, float yi, float zi, int64_t skip, float h2,
+                       const kernel_t *ker)
 {
-    int64_t total = 0;
-#pragma omp parallel num_threads(threads)
+    int32_t cx = cell_coord(g, xi, 0), cy = cell_coord(g, yi, 1), cz = cell_coord(g, zi, 2);
+    float w = 0.0f;
+    for (int32_t iz = cz - 1; iz <= cz + 1; iz++)
+        for (int32_t iy = cy - 1; iy <= cy + 1; iy++)
+            for (int32_t ix = cx - 1; ix <= cx + 1; ix++) {
+                if (ix < 0 || iy < 0 || iz < 0 || ix >= g->dims[0] || iy >= g->dims[1]
+                    || iz >= g->dims[2])
+                    continue;
+                int32_t r = cell_rank(g, ix, iy, iz);
+                for (int32_t j = start[r]; j < start[r + 1]; j++) {
+                    float dx = xi - sx[j], dy = yi - sy[j], dz = zi - sz[j];
+                    float d2 = dx * dx + dy * dy + dz * dz;
+                    if (d2 < h2 && j != skip)
+                        w += kernel_w(ker, sqrtf(d2));
+                }
+            }
+    return w;
+}
+
+/* One pass over the fluid: thread t scans its chunk of particles
+ * [n t / T, n (t + 1) / T) and writes their lists one after the other into
+ * its own segment of the index array, [base[t], base[t] + room[t]), with
+ * off[i + 1] the end of particle i's list there. The particles of one cell
+ * (consecutive, as sorted) share one gathered set of candidates. Fills
+ * used[t] (the pairs of chunk t, also when they did not fit) and returns 1
+ * if any did not fit, -1 when out of memory. */
+static int fill_pass(weir_sim *s, const weir_particles *p, nlist_t *nl, const int32_t *start,
+                     const float *src, int64_t nsrc, int self, int T)
+{
+    const grid_t *g = &s->grid;
+    const int64_t n = p->n;
+    const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
+    const float *sx = src, *sy = src + nsrc, *sz = src + 2 * nsrc;
+    const float h2 = s->ker.h2;
+    const int32_t *fstart = g->start;
+    int32_t *off = nl->offsets, *idx = nl->indices;
+    int over_any = 0, oom = 0;
+#pragma omp parallel num_threads(T) reduction(| : over_any, oom)
     {
-        int t = omp_get_thread_num(), T = omp_get_num_threads();
-        int64_t lo = n * t / T, hi = n * (t + 1) / T, run = 0;
-        for (int64_t i = lo; i < hi; i++)
-            run += a[i];
-        part[t * WEIR_PAD] = (double)run;
-#pragma omp barrier
-        int64_t base = 0;
-        for (int u = 0; u < t; u++)
-            base += (int64_t)part[u * WEIR_PAD];
-        for (int64_t i = lo; i < hi; i++) {
-            base += a[i];
-            a[i] = (int32_t)base;
+        int t = omp_get_thread_num();
+        cand_t *c = &s->cand[t];
+        int64_t lo = n * t / T, hi = n * (t + 1) / T;
+        int64_t pos = nl->base[t], end = nl->base[t] + nl->room[t];
+        int over = 0;
+        for (int64_t i = lo; i < hi && !oom;) {
+            /* the run of particles that share i's cell */
+            int32_t cx = cell_coord(g, x[i], 0), cy = cell_coord(g, y[i], 1),
+                    cz = cell_coord(g, z[i], 2);
+            int64_t run_end = fstart[cell_rank(g, cx, cy, cz) + 1];
+            run_end = run_end < hi ? run_end : hi;
+            int64_t m = gather_cells(g, start, sx, sy, sz, cx, cy, cz, c);
+            if (m < 0) {
+                oom = 1;
+                break;
+            }
+            for (; i < run_end; i++) {
+                int64_t room = end - pos > 0 ? end - pos : 0;
+                pos += select_near(c, m, x[i], y[i], z[i], self ? (int32_t)i : -1, h2,
+                                   idx + (room > 0 ? pos : 0), room, &over);
+                off[i + 1] = (int32_t)(pos < INT32_MAX ? pos : INT32_MAX);
+            }
         }
-        if (t == T - 1)
-            total = base;
+        nl->used[t] = pos - nl->base[t];
+        over_any |= over;
     }
-    return total;
+    if (oom) {
+        weir_set_error("out of memory for the neighbour search's candidate buffers");
+        return -1;
+    }
+    return over_any;
+}
+
+/* Split cap entries into one segment per thread, in proportion to the pairs
+ * each thread's chunk had at the last build (equal shares at first). */
+static void split_segments(nlist_t *nl, int T)
+{
+    int64_t total = 0, base = 0;
+    for (int t = 0; t < T; t++)
+        total += nl->used[t];
+    for (int t = 0; t < T; t++) {
+        int64_t room = total > 0 ? (int64_t)((double)nl->cap * nl->used[t] / total)
+                                 : nl->cap / T;
+        nl->base[t] = base;
+        nl->room[t] = t == T - 1 ? nl->cap - base : room;
+        base += nl->room[t];
+    }
 }
 
 /* Build the CSR list of the neighbours in src (nsrc particles, cell ranges
  * in start) of each fluid particle; self excluded when src is the fluid.
- * The index array grows only when a denser state than ever before needs it. */
+ * One scan per particle: each thread fills its own segment (fill_pass), then
+ * the segments are moved together and the offsets shifted to match. A
+ * segment too small for its chunk (the fluid got denser than at the last
+ * step) makes the array grow and the pass run again. The lists are the same
+ * for every thread count. */
 static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const int32_t *start,
                       const float *src, int64_t nsrc, int self)
 {
-    const grid_t *g = &s->grid;
-    int64_t n = p->n;
-    const float *x = p->pos, *y = p->pos + n, *z = p->pos + 2 * n;
-    const float *sx = src, *sy = src + nsrc, *sz = src + 2 * nsrc;
-    float h2 = s->ker.h2;
+    const int64_t n = p->n;
+    const int T = s->threads;
     int32_t *off = nl->offsets;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-    for (int64_t i = 0; i < n; i++)
-        off[i + 1] = scan_cells(g, start, sx, sy, sz, x[i], y[i], z[i], self ? i : -1, h2,
-                                NULL, 0, NULL, NULL);
-    int64_t total = prefix_sum(off + 1, n, s->partial, s->threads);
     off[0] = 0;
-    if (total > INT32_MAX) {
-        weir_set_error("more than 2^31 neighbour pairs (%lld particles): the fluid is "
-                       "far too compressed or too large", (long long)n);
+    split_segments(nl, T);
+    int status = fill_pass(s, p, nl, start, src, nsrc, self, T);
+    if (status < 0)
         return 1;
-    }
-    if (total > nl->cap) {
-        int64_t cap = total + total / 4 + 1024;
-        int32_t *idx = realloc(nl->indices, sizeof(int32_t) * cap);
-        if (!idx) {
-            weir_set_error("out of memory for %lld neighbour pairs", (long long)total);
+    if (status) {
+        int64_t total = 0;
+        for (int t = 0; t < T; t++)
+            total += nl->used[t];
+        if (total > INT32_MAX) {
+            weir_set_error("more than 2^31 neighbour pairs (%lld particles): the fluid is "
+                           "far too compressed or too large", (long long)n);
             return 1;
         }
-        nl->indices = idx;
-        nl->cap = cap;
+        if (total > nl->cap) {
+            int64_t cap = total + total / 4 + 1024;
+            cap = cap < INT32_MAX ? cap : INT32_MAX;
+            int32_t *idx = realloc(nl->indices, sizeof(int32_t) * cap);
+            if (!idx) {
+                weir_set_error("out of memory for %lld neighbour pairs", (long long)total);
+                return 1;
+            }
+            nl->indices = idx;
+            nl->cap = cap;
+        }
+        split_segments(nl, T);
+        if (fill_pass(s, p, nl, start, src, nsrc, self, T) < 0)
+            return 1;
     }
-    int32_t *idx = nl->indices;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-    for (int64_t i = 0; i < n; i++)
-        scan_cells(g, start, sx, sy, sz, x[i], y[i], z[i], self ? i : -1, h2, idx + off[i], 1,
-                   NULL, NULL);
+    int64_t total = 0;
+    for (int t = 0; t < T; t++) {
+        int64_t lo = n * t / T, hi = n * (t + 1) / T, shift = nl->base[t] - total;
+        if (shift > 0) {
+            memmove(nl->indices + total, nl->indices + nl->base[t],
+                    sizeof(int32_t) * nl->used[t]);
+#pragma omp parallel for num_threads(T) schedule(static)
+            for (int64_t i = lo; i < hi; i++)
+                off[i + 1] -= (int32_t)shift;
+        }
+        total += nl->used[t];
+    }
     return 0;
 }
 
@@ -333,8 +467,6 @@ float grid_boundary_number_density(const weir_sim *s, int64_t i)
 {
     const float *b = s->bnd.pos;
     int64_t n = s->bnd.n;
-    float w = s->ker.w0;
-    scan_cells(&s->grid, s->bstart, b, b + n, b + 2 * n, b[i], b[n + i], b[2 * n + i], i,
-               s->ker.h2, NULL, 0, &s->ker, &w);
-    return w;
+    return s->ker.w0 + scan_wsum(&s->grid, s->bstart, b, b + n, b + 2 * n, b[i], b[n + i],
+                                 b[2 * n + i], i, s->ker.h2, &s->ker);
 }

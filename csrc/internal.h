@@ -26,7 +26,15 @@ typedef struct {
     int32_t *offsets;           /* (capacity + 1) CSR */
     int32_t *indices;
     int64_t cap;                /* entries allocated in indices */
+    int64_t *base, *room;       /* (threads) each thread's segment while filling */
+    int64_t *used;              /* (threads) pairs of each thread's chunk, last build */
 } nlist_t;
+
+typedef struct {
+    float *x;                   /* (3, cap) candidate positions, rows x, y, z */
+    int32_t *j;                 /* (2, cap) candidate indices, then hit mask */
+    int64_t cap;
+} cand_t;
 
 #define WEIR_FLY_NEIGHBORS 5    /* fewer fluid neighbours: isolated */
 #define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
@@ -55,6 +63,7 @@ struct weir_sim {
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
     nlist_t bnl;                /* fluid-boundary */
     double *partial;            /* (threads * WEIR_PAD) reduction slots */
+    cand_t *cand;               /* (threads) neighbour search scratch, grows */
 };
 
 void weir_set_error(const char *fmt, ...);
