@@ -9,6 +9,7 @@ SPlisHSPlasH's runs there), each at 10 fixed PCISPH iterations and at the
 steps first so the timed steps see moving fluid.
 """
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -17,19 +18,10 @@ import numpy as np
 from weir.core import Solver, SolverParams
 from weir.scene import load_scene
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchlib import peer_dam  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
-R = 0.0125
-
-
-def peer_dam(nx, ny, nz, depth):
-    """The peer's dam break in Weir's Z-up frame: fluid nx x ny x nz at 2r
-    in a 4.0 m (x) x depth (y) x 2.0 m (z) container."""
-    d = 2 * R
-    axes = [R + d * np.arange(m) for m in (nx, ny, nz)]
-    pos = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    params = SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
-                          box_max=(4.0, depth, 2.0), viscosity=0.0)
-    return params, pos
 
 
 def default_dam():
