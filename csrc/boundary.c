@@ -38,9 +38,13 @@ int boundary_set(weir_sim *s, weir_boundary *b)
         weir_set_error("boundary: %lld particles or NULL arrays", (long long)b->n);
         return 1;
     }
+    int64_t before = s->bnd.n;
     s->bnd = *b;
     if (b->n == 0) {
-        memset(s->bnl.offsets, 0, sizeof(int32_t) * (s->capacity + 1));
+        /* the offsets start zeroed (calloc, pages not yet resident): clear
+         * them only if an earlier boundary filled them */
+        if (before > 0)
+            memset(s->bnl.offsets, 0, sizeof(int32_t) * (s->capacity + 1));
         return 0;
     }
     if (grid_sort_boundary(s, &s->bnd))

@@ -68,9 +68,8 @@ int grid_init(weir_sim *s)
     g->start = malloc(sizeof(int32_t) * (g->ncells + 1));
     g->key = malloc(sizeof(int32_t) * n);
     g->perm = malloc(sizeof(int32_t) * n);
-    g->itmp = malloc(sizeof(int32_t) * n);
     cell_code *cc = malloc(sizeof(cell_code) * g->ncells);
-    if (!g->rank || !g->count || !g->start || !g->key || !g->perm || !g->itmp || !cc) {
+    if (!g->rank || !g->count || !g->start || !g->key || !g->perm || !cc) {
         free(cc);
         weir_set_error("out of memory for a grid of %lld cells and %lld particles",
                        (long long)g->ncells, (long long)n);
@@ -96,7 +95,6 @@ void grid_free(grid_t *g)
     free(g->start);
     free(g->key);
     free(g->perm);
-    free(g->itmp);
 }
 
 static inline int32_t cell_coord(const grid_t *g, float x, int k)
@@ -178,7 +176,7 @@ void grid_sort(weir_sim *s, weir_particles *p)
     permute_f(g->perm, p->density, ftmp, n, s->threads);
     permute_f(g->perm, p->pressure, ftmp, n, s->threads);
     const int32_t *perm = g->perm;
-    int32_t *itmp = g->itmp;
+    int32_t *itmp = g->key;  /* the sort is done with the keys: scratch row */
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t k = 0; k < n; k++)
         itmp[k] = p->id[perm[k]];
@@ -349,18 +347,19 @@ static int fill_pass(weir_sim *s, const weir_particles *p, nlist_t *nl, const in
     return over_any;
 }
 
-/* Split cap entries into one segment per thread, in proportion to the pairs
- * each thread's chunk had at the last build (equal shares at first). */
+/* One segment of the index array per thread: each starts where its chunk's
+ * lists ended up at the last build plus 1/32 of head room, so closing the
+ * segments up moves little and touches few pages beyond the lists; the last
+ * thread gets the rest of the array. Equal shares before the first build. */
 static void split_segments(nlist_t *nl, int T)
 {
     int64_t total = 0, base = 0;
     for (int t = 0; t < T; t++)
         total += nl->used[t];
     for (int t = 0; t < T; t++) {
-        int64_t room = total > 0 ? (int64_t)((double)nl->cap * nl->used[t] / total)
-                                 : nl->cap / T;
+        int64_t room = total > 0 ? nl->used[t] + nl->used[t] / 32 + 1024 : nl->cap / T;
         nl->base[t] = base;
-        nl->room[t] = t == T - 1 ? nl->cap - base : room;
+        nl->room[t] = t == T - 1 || base + room > nl->cap ? nl->cap - base : room;
         base += nl->room[t];
     }
 }
@@ -392,8 +391,8 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
                            "far too compressed or too large", (long long)n);
             return 1;
         }
-        if (total > nl->cap) {
-            int64_t cap = total + total / 4 + 1024;
+        if (total + total / 32 + 1024 * T > nl->cap) {  /* what split_segments gives out */
+            int64_t cap = total + total / 4 + 1024 * T;
             cap = cap < INT32_MAX ? cap : INT32_MAX;
             int32_t *idx = realloc(nl->indices, sizeof(int32_t) * cap);
             if (!idx) {
@@ -404,8 +403,12 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
             nl->cap = cap;
         }
         split_segments(nl, T);
-        if (fill_pass(s, p, nl, start, src, nsrc, self, T) < 0)
+        status = fill_pass(s, p, nl, start, src, nsrc, self, T);
+        if (status) {
+            if (status > 0)
+                weir_set_error("neighbour lists changed between two passes over the same state");
             return 1;
+        }
     }
     int64_t total = 0;
     for (int t = 0; t < T; t++) {

@@ -19,7 +19,6 @@ typedef struct {
     int32_t *count;             /* (threads, ncells) per-thread cursors of the sort */
     int32_t *key;               /* (capacity) rank of each particle's cell */
     int32_t *perm;              /* (capacity) sorted slot -> old index */
-    int32_t *itmp;              /* (capacity) scratch for int arrays */
 } grid_t;
 
 typedef struct {

@@ -156,9 +156,9 @@ class StepStats:
 
 # Bytes the solver needs per fluid particle: numpy arrays (pos, vel, pred,
 # acc_ext, acc_p: 12 each; density, pressure, id: 4 each) plus C scratch
-# (sort key, permutation, temp: 12; neighbour offsets 4, about 40 neighbours
+# (sort key, permutation: 8; neighbour offsets 4, about 40 neighbours
 # of 4 bytes with head room).
-BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 12 + 4 + 48 * 4
+BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 8 + 4 + 48 * 4
 BYTES_PER_CELL = 8    # z-order rank and start of each cell, plus 4 per thread
 
 
