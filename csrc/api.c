@@ -97,7 +97,6 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->threads = params->threads > 0 ? params->threads : omp_get_max_threads();
     s->delta = pcisph_delta(&s->prm, &s->ker);
     walls_init(s);
-    s->partial = calloc((size_t)s->threads * WEIR_PAD, sizeof(double));
     s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));
     s->nl.cap = 40 * capacity + 1024;
     s->nl.indices = malloc(sizeof(int32_t) * s->nl.cap);
@@ -108,8 +107,9 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->bnl.indices = malloc(sizeof(int32_t) * s->bnl.cap);
     int ok = segments_new(&s->nl, s->threads) && segments_new(&s->bnl, s->threads);
     s->cand = calloc((size_t)s->threads, sizeof(cand_t));
-    ok = ok && s->cand;
-    if (!ok || !s->partial || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets
+    s->chunk_sums = calloc((size_t)(4 * (capacity / WEIR_CHUNK + 1)), sizeof(double));
+    ok = ok && s->cand && s->chunk_sums;
+    if (!ok || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets
         || !s->bnl.indices) {
         weir_set_error("out of memory for %lld particles", (long long)capacity);
         weir_sim_free(s);
@@ -134,8 +134,8 @@ void weir_sim_free(weir_sim *s)
         free(s->cand[t].j);
     }
     free(s->cand);
+    free(s->chunk_sums);
     free(s->bstart);
-    free(s->partial);
     free(s);
 }
 

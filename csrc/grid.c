@@ -168,19 +168,37 @@ void grid_sort(weir_sim *s, weir_particles *p)
     cell_keys(g, x, y, z, n, g->key, s->threads);
     counting_sort(g, g->key, n, g->perm, g->start, s->threads);
 
-    float *ftmp = p->pred;  /* scratch row, overwritten by the predictor later */
-    for (int k = 0; k < 3; k++) {
-        permute_f(g->perm, p->pos + k * n, ftmp, n, s->threads);
-        permute_f(g->perm, p->vel + k * n, ftmp, n, s->threads);
-    }
-    permute_f(g->perm, p->density, ftmp, n, s->threads);
-    permute_f(g->perm, p->pressure, ftmp, n, s->threads);
+    /* Apply the permutation to every row in one gather and one copy back,
+     * through the scratch rows (pred, acc_ext, acc_p: rewritten later in the
+     * step) and the keys (done with): two parallel loops, not one per row. */
     const int32_t *perm = g->perm;
-    int32_t *itmp = g->key;  /* the sort is done with the keys: scratch row */
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-    for (int64_t k = 0; k < n; k++)
-        itmp[k] = p->id[perm[k]];
-    memcpy(p->id, itmp, sizeof(int32_t) * n);
+    float *pos = p->pos, *vel = p->vel, *rho = p->density, *pr = p->pressure;
+    float *tpos = p->pred, *tvel = p->acc_ext, *trho = p->acc_p, *tpr = p->acc_p + n;
+    int32_t *id = p->id, *tid = g->key;
+#pragma omp parallel num_threads(s->threads)
+    {
+#pragma omp for schedule(static)
+        for (int64_t k = 0; k < n; k++) {
+            int64_t j = perm[k];
+            for (int c = 0; c < 3; c++) {
+                tpos[c * n + k] = pos[c * n + j];
+                tvel[c * n + k] = vel[c * n + j];
+            }
+            trho[k] = rho[j];
+            tpr[k] = pr[j];
+            tid[k] = id[j];
+        }
+#pragma omp for schedule(static)
+        for (int64_t k = 0; k < n; k++) {
+            for (int c = 0; c < 3; c++) {
+                pos[c * n + k] = tpos[c * n + k];
+                vel[c * n + k] = tvel[c * n + k];
+            }
+            rho[k] = trho[k];
+            pr[k] = tpr[k];
+            id[k] = tid[k];
+        }
+    }
 }
 
 static inline int32_t cell_rank(const grid_t *g, int32_t ix, int32_t iy, int32_t iz)

@@ -7,7 +7,7 @@
 
 #define WEIR_WALL_SAMPLES 512   /* table entries over 0 <= distance <= h */
 #define WEIR_EDGE_SAMPLES 64    /* per axis of the edge tables */
-#define WEIR_PAD 8              /* doubles per thread slot: no false sharing */
+#define WEIR_CHUNK 1024         /* particles per unit of work handed to a free thread */
 
 typedef struct {
     int32_t dims[3];            /* cells per axis, cell size h */
@@ -61,7 +61,7 @@ struct weir_sim {
     weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
     nlist_t bnl;                /* fluid-boundary */
-    double *partial;            /* (threads * WEIR_PAD) reduction slots */
+    double *chunk_sums;         /* (4 per WEIR_CHUNK particles) sums in chunk order */
     cand_t *cand;               /* (threads) neighbour search scratch, grows */
 };
 

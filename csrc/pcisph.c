@@ -85,7 +85,7 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     const float inv_pref = gnorm > 0.0 ? (float)(1.0 / (s->prm.rest_density * gnorm * s->ker.h))
                                        : 0.0f;
     const kernel_t ker = s->ker;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
         float sx = 0.0f, sy = 0.0f, sz = 0.0f, tx = 0.0f, ty = 0.0f, tz = 0.0f, sup[3];
         for (int32_t k = off[i]; k < off[i + 1]; k++) {
@@ -117,7 +117,7 @@ static void predict(const weir_sim *s, weir_particles *p)
     const float dt = (float)s->prm.time_step;
     const float *x = p->pos, *v = p->vel, *ae = p->acc_ext, *ap = p->acc_p;
     float *xp = p->pred;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, 3 * WEIR_CHUNK)
     for (int64_t i = 0; i < n3; i++)
         xp[i] = x[i] + dt * (v[i] + dt * (ae[i] + ap[i]));
 }
@@ -130,8 +130,9 @@ typedef struct {
 } density_report;
 
 /* rho*_i from predicted positions (eq. (7) plus the walls), p_i += delta
- * (rho_bar_i - rho0). Per-thread partial sums are added in thread order, so
- * the result is the same on every run with the same thread count. */
+ * (rho_bar_i - rho0). Sums go per chunk of WEIR_CHUNK particles and are added
+ * in chunk order, so the result is the same on every run and for every
+ * thread count, while threads take chunks as they come free. */
 static density_report density_pressure(weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
@@ -144,18 +145,13 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
     const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
     const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
-    double *part = s->partial;
-    for (int t = 0; t < s->threads; t++) {
-        part[t * WEIR_PAD] = 0.0;
-        part[t * WEIR_PAD + 1] = -INFINITY;
-        part[t * WEIR_PAD + 2] = 0.0;
-        part[t * WEIR_PAD + 3] = 0.0;
-    }
-#pragma omp parallel num_threads(s->threads)
-    {
+    const int64_t chunks = (n + WEIR_CHUNK - 1) / WEIR_CHUNK;
+    double *part = s->chunk_sums;
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, 1)
+    for (int64_t c = 0; c < chunks; c++) {
         double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
-#pragma omp for schedule(static)
-        for (int64_t i = 0; i < n; i++) {
+        int64_t hi = (c + 1) * WEIR_CHUNK < n ? (c + 1) * WEIR_CHUNK : n;
+        for (int64_t i = c * WEIR_CHUNK; i < hi; i++) {
             float w = ker.w0, wb = 0.0f;
             for (int32_t k = off[i]; k < off[i + 1]; k++) {
                 int32_t j = nb[k];
@@ -180,19 +176,18 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
                 near += 1.0;
             }
         }
-        int t = omp_get_thread_num();
-        part[t * WEIR_PAD] = sum;
-        part[t * WEIR_PAD + 1] = mx;
-        part[t * WEIR_PAD + 2] = near_sum;
-        part[t * WEIR_PAD + 3] = near;
+        part[4 * c] = sum;
+        part[4 * c + 1] = mx;
+        part[4 * c + 2] = near_sum;
+        part[4 * c + 3] = near;
     }
     density_report rep = {0.0, -INFINITY, 0.0, 0};
     double near_sum = 0.0, near = 0.0;
-    for (int t = 0; t < s->threads; t++) {
-        rep.avg += part[t * WEIR_PAD];
-        rep.max = part[t * WEIR_PAD + 1] > rep.max ? part[t * WEIR_PAD + 1] : rep.max;
-        near_sum += part[t * WEIR_PAD + 2];
-        near += part[t * WEIR_PAD + 3];
+    for (int64_t c = 0; c < chunks; c++) {
+        rep.avg += part[4 * c];
+        rep.max = part[4 * c + 1] > rep.max ? part[4 * c + 1] : rep.max;
+        near_sum += part[4 * c + 2];
+        near += part[4 * c + 3];
     }
     rep.avg = n > 0 ? rep.avg / (double)n : 0.0;
     rep.max = n > 0 ? rep.max : 0.0;
@@ -215,7 +210,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
     const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
-#pragma omp parallel for num_threads(s->threads) schedule(static)
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
         float sx = 0.0f, sy = 0.0f, sz = 0.0f, pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
         for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
@@ -262,18 +257,17 @@ static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
     }
     const int32_t *off = s->nl.offsets;
     const float fly2 = (float)(WEIR_FLY_SPEED * WEIR_FLY_SPEED);
-    double *part = s->partial;
+    const int64_t chunks = (n + WEIR_CHUNK - 1) / WEIR_CHUNK;
+    double *part = s->chunk_sums;
     float vmax2 = 0.0f;
     int bad = 0;
     int64_t flying = 0;
-    for (int t = 0; t < s->threads; t++)
-        part[t * WEIR_PAD] = 0.0;
-#pragma omp parallel num_threads(s->threads) reduction(max : vmax2) reduction(| : bad) \
-    reduction(+ : flying)
-    {
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, 1) \
+    reduction(max : vmax2) reduction(| : bad) reduction(+ : flying)
+    for (int64_t c = 0; c < chunks; c++) {
         double ke = 0.0;
-#pragma omp for schedule(static)
-        for (int64_t i = 0; i < n; i++) {
+        int64_t end = (c + 1) * WEIR_CHUNK < n ? (c + 1) * WEIR_CHUNK : n;
+        for (int64_t i = c * WEIR_CHUNK; i < end; i++) {
             float v2 = 0.0f;
             for (int k = 0; k < 3; k++) {
                 int64_t a = k * n + i;
@@ -295,11 +289,11 @@ static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
             ke += v2;
             flying += (off[i + 1] - off[i] < WEIR_FLY_NEIGHBORS) && v2 > fly2;
         }
-        part[omp_get_thread_num() * WEIR_PAD] = ke;
+        part[c] = ke;
     }
     double ke = 0.0;
-    for (int t = 0; t < s->threads; t++)
-        ke += part[t * WEIR_PAD];
+    for (int64_t c = 0; c < chunks; c++)
+        ke += part[c];
     st->kinetic_energy = 0.5 * s->prm.mass * ke;
     st->flying = flying;
     st->max_speed = bad ? NAN : sqrt((double)vmax2);

@@ -88,6 +88,42 @@ def test_neighbour_search_equals_brute_force():
             assert found[i, j] == (s < 1.0), (s, a, b)
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_neighbour_lists_regrow_when_the_fluid_gets_denser(threads):
+    """The one-pass build sizes each thread's segment from the last build: a
+    much denser state overflows them, and the lists must still be exact."""
+    rng = np.random.default_rng(11)
+    sparse = rng.uniform((0, 0, 0), (0.6, 0.4, 0.3), (1200, 3))
+    sim = Solver(_params(threads=threads), sparse)
+    sim.neighbors()
+    sim.pos[:] = rng.uniform((0.1, 0.1, 0.05), (0.4, 0.3, 0.25), (1200, 3)).T
+    offsets, indices = sim.neighbors()
+    n = sim.n
+    found = np.zeros((n, n), bool)
+    found[np.repeat(np.arange(n), np.diff(offsets)), indices] = True
+    assert np.array_equal(found, _brute_force(sim.pos))
+    # 1/6 of the volume: about 50 neighbours each, past the 40 the lists start with
+    assert np.diff(offsets).mean() > 40
+
+
+def test_steps_are_the_same_for_every_thread_count():
+    """Chunked sums in chunk order: the state after some steps does not
+    depend on the number of threads, bit for bit."""
+    d = H / 2
+    axes = [d / 2 + d * np.arange(k) for k in (20, 12, 10)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    states = []
+    for threads in (1, 2):
+        sim = Solver(_params(threads=threads), pts)
+        for _ in range(5):
+            st = sim.step()
+        order = np.argsort(sim.ids)
+        states.append((sim.pos[:, order].copy(), sim.vel[:, order].copy(), st.avg_density_error))
+    assert np.array_equal(states[0][0], states[1][0])
+    assert np.array_equal(states[0][1], states[1][1])
+    assert states[0][2] == states[1][2]
+
+
 def test_sort_permutes_every_array_consistently():
     rng = np.random.default_rng(3)
     pts = rng.uniform((0, 0, 0), (0.6, 0.4, 0.3), (800, 3))
