@@ -91,15 +91,16 @@ def _worker(cfg):
         sim.step()
     phases = dict.fromkeys(("sort", "neighbors", "forces", "solve", "integrate"), 0.0)
     its = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(cfg["steps"]):
         st = sim.step()
         its.append(st.iterations)
         for k in phases:
             phases[k] += st.times[k]
     wall = (time.perf_counter() - t0) / cfg["steps"]
+    cpu = (time.process_time() - c0) / cfg["steps"]
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    out = dict(cfg, fluid=sim.n, boundary=int(sim.boundary_pos.shape[1]), s_per_step=wall,
+    out = dict(cfg, fluid=sim.n, boundary=int(sim.boundary_pos.shape[1]), s_per_step=wall, cpu_s_per_step=cpu,
                iterations=float(np.mean(its)), max_iterations_used=int(max(its)),
                phases={k: v / cfg["steps"] for k, v in phases.items()},
                solve_per_iteration_particle=phases["solve"] / cfg["steps"] / np.mean(its) / sim.n,

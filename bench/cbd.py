@@ -7,7 +7,9 @@ presets/scenes/cbd.toml at --resolution paper (451K fluid, the letters
 boundary method (nie) and the Ihmsen 2010 baseline (ihmsen) alternating
 (A B A B), each run in a fresh process. The dam is released for --warm
 steps first. Prints a markdown table with the phase times, writes
-cbd.png/.json.
+cbd.png/.json. "CPU s/step / threads" is the process's CPU time per step
+over the thread count: what a step costs when the threads keep their cores,
+a hint (not a measurement) of the idle-machine figure on a busy machine.
 """
 import argparse
 import json
@@ -65,15 +67,17 @@ def main():
         table[method] = dict(
             fluid=rs[0]["fluid"], boundary=rs[0]["boundary"],
             s_per_step=sum(r["s_per_step"] for r in rs) / k,
+            cpu=sum(r["cpu_s_per_step"] for r in rs) / k,
             iterations=sum(r["iterations"] for r in rs) / k,
             phases={p: sum(r["phases"][p] for r in rs) / k for p in PHASES},
             bytes=max(r["step_peak_rss"] - r["base_rss"] for r in rs) / rs[0]["fluid"])
-    print("| method | fluid | boundary | s/step | iterations | "
+    print("| method | fluid | boundary | s/step | CPU s/step / threads | iterations | "
           + " | ".join(PHASES) + " | B/particle |")
-    print("|---|---|---|---|---|" + "---|" * len(PHASES) + "---|")
+    print("|---|---|---|---|---|---|" + "---|" * len(PHASES) + "---|")
     for method, t in table.items():
         ph = " | ".join(f"{t['phases'][p]:.3f}" for p in PHASES)
         print(f"| {method} | {t['fluid']:,} | {t['boundary']:,} | {t['s_per_step']:.3f} "
+              f"| {t['cpu'] / args.threads:.3f} "
               f"| {t['iterations']:.1f} | {ph} | {t['bytes']:.0f} |")
     print(f"# nie / ihmsen s/step: {table['nie']['s_per_step'] / table['ihmsen']['s_per_step']:.3f}"
           f" ({benchlib.load_note()})")
