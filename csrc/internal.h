@@ -7,7 +7,7 @@
 
 #define WEIR_WALL_SAMPLES 512   /* table entries over 0 <= distance <= h */
 #define WEIR_EDGE_SAMPLES 64    /* per axis of the edge tables */
-#define WEIR_PAD 8              /* doubles per thread slot: no false sharing */
+#define WEIR_CHUNK 1024         /* particles per unit of work handed to a free thread */
 
 typedef struct {
     int32_t dims[3];            /* cells per axis, cell size h */
@@ -19,14 +19,21 @@ typedef struct {
     int32_t *count;             /* (threads, ncells) per-thread cursors of the sort */
     int32_t *key;               /* (capacity) rank of each particle's cell */
     int32_t *perm;              /* (capacity) sorted slot -> old index */
-    int32_t *itmp;              /* (capacity) scratch for int arrays */
 } grid_t;
 
 typedef struct {
     int32_t *offsets;           /* (capacity + 1) CSR */
     int32_t *indices;
     int64_t cap;                /* entries allocated in indices */
+    int64_t *base, *room;       /* (threads) each thread's segment while filling */
+    int64_t *used;              /* (threads) pairs of each thread's chunk, last build */
 } nlist_t;
+
+typedef struct {
+    float *x;                   /* (3, cap) candidate positions, rows x, y, z */
+    int32_t *j;                 /* (2, cap) candidate indices, then hit mask */
+    int64_t cap;
+} cand_t;
 
 #define WEIR_FLY_NEIGHBORS 5    /* fewer fluid neighbours: isolated */
 #define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
@@ -54,7 +61,8 @@ struct weir_sim {
     weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
     nlist_t bnl;                /* fluid-boundary */
-    double *partial;            /* (threads * WEIR_PAD) reduction slots */
+    double *chunk_sums;         /* (4 per WEIR_CHUNK particles) sums in chunk order */
+    cand_t *cand;               /* (threads) neighbour search scratch, grows */
 };
 
 void weir_set_error(const char *fmt, ...);
