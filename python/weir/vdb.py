@@ -59,8 +59,8 @@ def default_voxel_size(radius: float) -> float:
     holds the particles' rest volume within 2.6 %; at r / 2, 0.06 r (median
     0.02 r) and 3.4 %, for about four times the time and file size (96K
     particles of a dam break, .vdb and mesh together, bench/
-    bench_export_share.py: about 5 % of the simulation time per frame at r,
-    15-20 % at r / 2). A lone particle (spray) keeps a droplet of radius r,
+    bench_export_share.py: 7 % of the simulation time per frame at r, 13 %
+    in the worst frame; 28 % and 51 % at r / 2). A lone particle (spray) keeps a droplet of radius r,
     one voxel at r: it keeps 8 % of its volume there, 72 % at r / 2. Pass
     voxel_size = r / 2 for close-ups and spray. The C++ side
     refuses voxels above 4/3 r and below r / 8.
