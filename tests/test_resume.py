@@ -1,6 +1,7 @@
 """``weir bake --resume``: a bake stopped by SIGKILL or Ctrl-C and resumed
-writes the same bytes as an uninterrupted bake with the same thread count;
-resuming a complete bake, a changed scene or a folder without state."""
+writes the same bytes as an uninterrupted bake, with the same or another
+thread count; resuming a complete bake, a changed scene or a folder without
+state."""
 from __future__ import annotations
 
 import json
@@ -199,11 +200,19 @@ def test_resume_with_a_changed_scene_says_what_differs(scene_file, tmp_path):
     assert "Traceback" not in result.stderr
     assert line.startswith(f"weir: error: cannot resume the bake in {out}: the scene differs")
     assert "[simulation] time_step" in line
-    result = run("bake", scene_file, "--out", out, "--frames", "4", "--threads", "1",
-                 "--resume")
-    assert result.returncode == 2
-    assert "it ran with threads = 2 and this run asks for threads = 1" in result.stderr
     assert names(out) == ["frame_0001.ply", "frame_0002.ply"]
+
+
+def test_resume_with_another_thread_count_is_identical(scene_file, reference, tmp_path):
+    out = tmp_path / "bake"
+    assert run("bake", scene_file, "--out", out, "--frames", "2", "--threads", THREADS,
+               "-q").returncode == 0
+    result = run("bake", scene_file, "--out", out, "--threads", "1", "--resume", "-q")
+    assert result.returncode == 0, result.stderr
+    assert names(out) == names(reference)
+    for name in names(reference):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    assert manifest(out)["threads"] == 1
 
 
 def test_resume_without_state_is_an_error(scene_file, tmp_path):

@@ -149,8 +149,9 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
     resume : bool
         Continue the interrupted bake in ``out_dir`` from its last resume
         snapshot; the scene (with the overrides) must simulate the same
-        thing with the same ``threads``. ``[output]`` may differ, and
-        ``frames`` may grow. A complete bake is left as it is.
+        thing. ``[output]`` and ``threads`` may differ (a step's result does
+        not depend on the thread count), and ``frames`` may grow. A complete
+        bake is left as it is.
 
     Returns
     -------
@@ -197,7 +198,7 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
 
 def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, Any]]:
     """The snapshot and manifest to resume from, after checking that they
-    belong to a bake of the same scene with the same thread count."""
+    belong to a bake of the same scene."""
     if not (out / MANIFEST_NAME).is_file():
         raise WeirError(f"cannot resume: {out} holds no bake (no {MANIFEST_NAME}); "
                         "bake without --resume to start one")
@@ -214,11 +215,6 @@ def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, An
         raise WeirError(f"cannot resume the bake in {out}: the scene differs from the one "
                         f"it was baked with ({what}); bake again without --resume, or "
                         "restore the scene")
-    if snapshot.threads != scene.simulation.threads:
-        raise WeirError(f"cannot resume the bake in {out}: it ran with threads = "
-                        f"{snapshot.threads} and this run asks for threads = "
-                        f"{scene.simulation.threads}; frames are identical only with the "
-                        f"same thread count: pass --threads {snapshot.threads}")
     return snapshot, manifest
 
 
