@@ -5,6 +5,7 @@ A timed run goes to a child process (``python bench/benchlib.py JSON``) so
 that each measurement starts from a clean heap, its peak RSS is its own, and
 runs of different simulators can be interleaved by the caller.
 """
+import argparse
 import json
 import os
 import resource
@@ -142,3 +143,21 @@ def load_note():
 
 if __name__ == "__main__":
     _worker(json.loads(sys.argv[1]))
+
+
+def arguments(doc: str, **steps) -> argparse.ArgumentParser:
+    """A parser with the script's docstring and --out (results folder); a
+    ``warm=`` or ``steps=`` default adds --warm / --steps (steps per run)."""
+    ap = argparse.ArgumentParser(description=doc,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    for name in ("warm", "steps"):
+        if name in steps:
+            ap.add_argument(f"--{name}", type=int, default=steps[name])
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    return ap
+
+
+def save_figure(fig, path) -> None:
+    """Lay out and write a matplotlib figure as a PNG."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)

@@ -11,7 +11,6 @@ cbd.png/.json. "CPU s/step / threads" is the process's CPU time per step
 over the thread count: what a step costs when the threads keep their cores,
 a hint (not a measurement) of the idle-machine figure on a busy machine.
 """
-import argparse
 import json
 import os
 import sys
@@ -39,18 +38,13 @@ def plot(table, path):
     ax.set_ylabel("s per step")
     ax.set_title("CBD, 451K fluid, 1 % threshold")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    benchlib.save_figure(fig, path)
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = benchlib.arguments(__doc__, warm=30, steps=20)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--warm", type=int, default=30)
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=benchlib.ROOT / "bench" / "results")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"# {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, {os.cpu_count()} cpus, "

@@ -19,7 +19,6 @@ SPlisHSPlasH comes from ../shared/peer/run_splishsplash.sh, set up into
 `--peer-dir` (default .peer in the checkout) on first use.
 Prints a markdown table and writes compare_peer.png and compare_peer.json.
 """
-import argparse
 import json
 import os
 import re
@@ -127,13 +126,11 @@ def plot(table, path: Path):
     ax.set_ylabel("s per step")
     ax.set_title("Dam break, same layout and dt: Weir / SPlisHSPlasH (interleaved runs)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    benchlib.save_figure(fig, path)
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = benchlib.arguments(__doc__)
     ap.add_argument("--quick", action="store_true", help="50K only")
     ap.add_argument("--rounds", type=int, default=2, help="A B pairs per configuration")
     ap.add_argument("--threads", default="1,2")
@@ -141,7 +138,6 @@ def main():
     ap.add_argument("--peer-dir", type=Path, default=benchlib.ROOT / ".peer")
     ap.add_argument("--peer-script", type=Path, default=PEER_SCRIPT)
     ap.add_argument("--timeout", type=float, default=290.0, help="s per SPlisHSPlasH run")
-    ap.add_argument("--out", type=Path, default=benchlib.ROOT / "bench" / "results")
     args = ap.parse_args()
     peer_setup(args.peer_dir.resolve(), args.peer_script)
     args.out.mkdir(parents=True, exist_ok=True)

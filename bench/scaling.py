@@ -11,7 +11,6 @@ reset after set-up) less the RSS of the interpreter with numpy and weir
 loaded, per fluid particle; the whole process's peak (set-up included) is
 shown beside it. Prints a markdown table, writes scaling.png/.json.
 """
-import argparse
 import json
 import os
 import sys
@@ -46,19 +45,14 @@ def plot(rows, path):
     b.set_ylabel("bytes per fluid particle")
     b.legend()
     fig.suptitle(f"Scaled dam break, {rows[0]['mode']}, {rows[0]['threads']} threads")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    benchlib.save_figure(fig, path)
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = benchlib.arguments(__doc__, warm=20, steps=10)
     ap.add_argument("--sizes", default="50000,100000,200000,450000,1000000")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--mode", default="fixed10", choices=["fixed10", "1%"])
-    ap.add_argument("--warm", type=int, default=20)
-    ap.add_argument("--steps", type=int, default=10)
-    ap.add_argument("--out", type=Path, default=benchlib.ROOT / "bench" / "results")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"# {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, {os.cpu_count()} cpus, "

@@ -7,7 +7,6 @@ The 50K and 200K dams of ../shared/peer at 10 fixed iterations and at the
 each run in a fresh process; the table gives the mean and the speedup over
 the first thread count. Prints a markdown table, writes threads.png/.json.
 """
-import argparse
 import json
 import os
 import sys
@@ -34,20 +33,15 @@ def plot(table, threads, path):
     ax.set_ylabel(f"speedup over {threads[0]} thread(s)")
     ax.set_xticks(threads)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    benchlib.save_figure(fig, path)
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = benchlib.arguments(__doc__, warm=20, steps=20)
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--scenes", default="50K,200K")
     ap.add_argument("--modes", default="fixed10,1%")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--warm", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=benchlib.ROOT / "bench" / "results")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     threads = [int(t) for t in args.threads.split(",")]
