@@ -257,6 +257,24 @@ def test_cli_errors_are_one_line(args, expected, scene_dict, write_scene, run_we
     assert not out.exists()
 
 
+def test_fluid_starting_inside_an_obstacle_is_refused(scene_dict, write_scene, run_weir,
+                                                      tmp_path):
+    # a sphere of radius 0.1 m (the built-in one has radius 0.5) in the fluid box
+    scene_dict["obstacle"] = [{"shape": "sphere", "scale": [0.2, 0.2, 0.2],
+                               "translation": [0.15, 0.15, 0.2]}]
+    out = tmp_path / "out"
+    result = run_weir("bake", write_scene(scene_dict), "--out", out)
+    assert result.returncode == 2
+    line = one_error_line(result)
+    assert "fluid particles start inside an obstacle" in line, line
+    assert "move or shrink the fluid box or mesh" in line
+    count = int(line.split("weir: error: ")[1].split()[0].replace(",", ""))
+    # the lattice points (spacing 0.05 m, offsets 0.025 m from the centre)
+    # within 0.1 m: 8 at 0.043 m and 24 at 0.083 m
+    assert count == 32, count
+    assert not out.exists()
+
+
 def test_output_path_is_a_file(scene_dict, write_scene, run_weir, tmp_path):
     target = tmp_path / "taken"
     target.write_text("keep")

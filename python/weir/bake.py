@@ -25,6 +25,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator, TextIO
 
+import numpy as np
+
 from . import __version__, state
 from .errors import SimulationError, WeirError
 from .export import (FRAME_NAME, MANIFEST_NAME, MESH_DIR, VDB_DIR, ExportSettings,
@@ -185,11 +187,14 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
                        "nothing to resume")
             return BakeResult(out, "complete", int(old.get("particles", 0)),
                               tuple(old.get("frames", [])), (), message)
+        inside = _inside_test(scene)
         solver = _restored_solver(core, scene, snapshot)
     else:
-        solver, snapshot, old = _new_solver(core, scene), None, None
+        inside = _inside_test(scene)
+        solver, snapshot, old = _new_solver(core, scene, inside), None, None
         out = _prepare_output(out)
-    job = _Bake(scene, solver, out, Progress(enabled=progress), cancel or threading.Event())
+    job = _Bake(scene, solver, out, Progress(enabled=progress), cancel or threading.Event(),
+                inside)
     if snapshot is not None:
         job.restore(snapshot, old)
     with _sigint_sets(job.stop):
@@ -238,8 +243,17 @@ def _import_core():
     return core
 
 
-def _new_solver(core, scene: Scene):
-    return _solver(core, scene, *scene.fluid_particles())
+def _new_solver(core, scene: Scene, inside=None):
+    """A solver at the scene's start; refused if fluid starts inside a solid."""
+    positions, velocities = scene.fluid_particles()
+    if inside is not None:
+        buried = inside.contains(positions)
+        if buried.any():
+            x, y, z = positions[np.argmax(buried)]
+            raise WeirError(f"{int(buried.sum()):,} fluid particles start inside an obstacle "
+                            f"(one at ({x:.4g}, {y:.4g}, {z:.4g}) m): move or shrink the "
+                            "fluid box or mesh, or move the obstacle")
+    return _solver(core, scene, positions, velocities)
 
 
 def _solver(core, scene: Scene, positions, velocities, ids=None):
@@ -330,7 +344,7 @@ class _Bake:
     """The state of one bake: the solver, the frames written, the statistics."""
 
     def __init__(self, scene: Scene, solver, out: Path, progress: Progress,
-                 stop: threading.Event):
+                 stop: threading.Event, inside=None):
         self.scene, self.solver, self.out = scene, solver, out
         self.progress, self.stop = progress, stop
         p = solver.params
@@ -346,7 +360,7 @@ class _Bake:
         self.export = ExportSettings(vdb=o.vdb, mesh=o.mesh, mesh_format=o.mesh_format,
                                      particle_radius=scene.simulation.particle_radius,
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
-        self.inside = _inside_test(scene)
+        self.inside = inside
         self.threads_used: int | None = None
         self.clock = time.perf_counter()
         self.started = _now()
