@@ -36,6 +36,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <unordered_set>
 
 namespace weir_vdb {
 namespace {
@@ -61,7 +62,7 @@ struct Geometry {
 };
 
 /* Particles binned by leaf: origin -> indices. */
-using Bins = std::unordered_map<Coord, std::vector<uint32_t>>;
+using Bins = decltype(Surface::particles);
 
 Bins bin_particles(const float *pos, size_t n, double dx) {
     Bins bins;
@@ -109,26 +110,21 @@ std::vector<Coord> band_leaves(const Bins &bins, const Geometry &g, double rest,
         const auto it = bins.find(o);
         return it != bins.end() && it->second.size() >= full;
     };
-    std::unordered_map<Coord, bool> seen;
-    std::vector<Coord> leaves;
+    std::unordered_map<Coord, bool> seen;  /* occupied leaf -> deep */
     const int deep_reach = std::max(g.leaf_reach, g.leaf_inner);
     for (const auto &[origin, members] : bins) {
         bool deep = members.size() >= full;
         for_neighbours(origin, deep_reach, [&](const Coord &o) { deep = deep && is_full(o); });
-        if (deep) {
-            s.deep.push_back(origin);
-            s.deep_particles.push_back(members);
-        }
+        if (deep) s.deep.push_back(origin);
         seen.emplace(origin, deep);
     }
-    std::unordered_map<Coord, bool> candidates;
+    std::unordered_set<Coord> candidates;
     for (const auto &[origin, members] : bins)
         for_neighbours(origin, g.leaf_reach, [&](const Coord &o) {
             const auto it = seen.find(o);
-            if (it == seen.end() || !it->second) candidates.emplace(o, true);
+            if (it == seen.end() || !it->second) candidates.insert(o);
         });
-    leaves.reserve(candidates.size());
-    for (const auto &kv : candidates) leaves.push_back(kv.first);
+    std::vector<Coord> leaves(candidates.begin(), candidates.end());
     std::sort(leaves.begin(), leaves.end());
     return leaves;
 }
@@ -225,7 +221,8 @@ Surface build_surface(const float *pos, size_t n, double radius, double voxel_si
     g.leaf_inner = int(std::ceil((g.inner + SEED_DEPTH) / LEAF));
     const double rest = std::pow(LEAF / g.ball, 3.0);  /* particles per leaf at spacing 2r */
 
-    const Bins bins = bin_particles(pos, n, voxel_size);
+    s.particles = bin_particles(pos, n, voxel_size);
+    const Bins &bins = s.particles;
     const std::vector<Coord> leaves = band_leaves(bins, g, rest, s);
     const size_t m = leaves.size();
     std::vector<float> dist(m * LEAF_VOXELS);

@@ -19,9 +19,10 @@ struct Surface {
      * NO_PARTICLE beyond the reach of every particle. */
     std::unordered_map<openvdb::Coord, uint32_t> slot;
     std::vector<uint32_t> nearest;       /* 512 per slot */
-    /* Leaves deep inside the liquid (not evaluated) and their particles. */
+    /* The particles of each leaf that holds any (origin -> indices), and
+     * the leaves deep inside the liquid, which are not evaluated. */
+    std::unordered_map<openvdb::Coord, std::vector<uint32_t>> particles;
     std::vector<openvdb::Coord> deep;
-    std::vector<std::vector<uint32_t>> deep_particles;
 };
 
 /* The level set of the closing of the particles' balls of radius r: the

@@ -126,10 +126,11 @@ openvdb::FloatGrid::Ptr make_density(const weir_vdb_particles &p, const Surface 
         else
             tree.addLeaf(leaf);
     }
-    for (size_t k = 0; k < s.deep.size(); ++k) {
+    for (const openvdb::Coord &origin : s.deep) {
+        const std::vector<uint32_t> &members = s.particles.at(origin);
         double sum = 0.0;
-        for (const uint32_t i : s.deep_particles[k]) sum += p.density[i];
-        tree.addTile(1, s.deep[k], float(sum / double(s.deep_particles[k].size())), true);
+        for (const uint32_t i : members) sum += p.density[i];
+        tree.addTile(1, origin, float(sum / double(members.size())), true);
     }
     grid->setTransform(s.sdf->transform().copy());
     grid->setName("density");
