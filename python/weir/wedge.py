@@ -41,7 +41,7 @@ from typing import Any, Sequence, TextIO
 from . import __version__
 from .atomic import write_atomic
 from .errors import SimulationError, WeirError
-from .export import MANIFEST_NAME
+from .export import MANIFEST_NAME, read_manifest
 from .overrides import Override, apply_overrides, parse_key, parse_value, split_values
 from .scene import Scene, SceneError
 
@@ -496,11 +496,11 @@ def _make_folder(out: Path) -> None:
 
 
 def _variant_manifest(folder: Path) -> dict[str, Any]:
+    """A variant's manifest, or {} while it has none that can be read."""
     try:
-        data = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return read_manifest(folder)
+    except WeirError:
         return {}
-    return data if isinstance(data, dict) else {}
 
 
 def _update_from_manifest(v: Variant, manifest: dict[str, Any]) -> None:
