@@ -76,6 +76,7 @@ static void nlist_free(nlist_t *nl)
     free(nl->base);
     free(nl->room);
     free(nl->used);
+    free(nl->spill);
 }
 
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)

@@ -382,6 +382,51 @@ static void split_segments(nlist_t *nl, int T)
     }
 }
 
+/* Move thread segment indices[dst + d, dst + d + len) down to [dst, dst + len)
+ * and shift the offsets of its particles [lo, hi) to match, with T threads.
+ * Thread u writes the part [a_u, a_u+1) of the destination and reads d
+ * further on; what it reads from a later part (which that part's thread
+ * may overwrite) it copies to its own scratch first, and after a barrier
+ * each part is moved within itself. Serial, this move took about 1 % of a
+ * 2-thread step at 50K particles. Returns 1 when out of memory. */
+static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t lo, int64_t hi,
+                      int T)
+{
+    int64_t part = (len + T - 1) / T, need = T * (part < d ? part : d);
+    if (need > nl->spill_cap) {
+        int32_t *sp = realloc(nl->spill, sizeof(int32_t) * need);
+        if (!sp) {
+            weir_set_error("out of memory closing up the neighbour lists");
+            return 1;
+        }
+        nl->spill = sp;
+        nl->spill_cap = need;
+    }
+    int32_t *a = nl->indices + dst, *off = nl->offsets;
+#pragma omp parallel num_threads(T)
+    {
+        int u = omp_get_thread_num();
+        int64_t a0 = u * part < len ? u * part : len, a1 = a0 + part < len ? a0 + part : len;
+        /* reads at [a0 + d, a1 + d); those in [a1, len) are later parts' */
+        int64_t s0 = a0 + d > a1 ? a0 + d : a1, s1 = a1 + d < len ? a1 + d : len;
+        int32_t *keep = nl->spill + u * (part < d ? part : d);
+        if (s1 > s0)
+            memcpy(keep, a + s0, sizeof(int32_t) * (s1 - s0));
+#pragma omp barrier
+        if (a1 - d > a0)
+            memmove(a + a0, a + a0 + d, sizeof(int32_t) * (a1 - d - a0));
+        if (s1 > s0)
+            memcpy(a + s0 - d, keep, sizeof(int32_t) * (s1 - s0));
+        int64_t r0 = s1 > a0 + d ? s1 : a0 + d;     /* reads beyond len: no one writes there */
+        if (a1 + d > r0)
+            memcpy(a + r0 - d, a + r0, sizeof(int32_t) * (a1 + d - r0));
+#pragma omp for schedule(static)
+        for (int64_t i = lo; i < hi; i++)
+            off[i + 1] -= (int32_t)d;
+    }
+    return 0;
+}
+
 /* Build the CSR list of the neighbours in src (nsrc particles, cell ranges
  * in start) of each fluid particle; self excluded when src is the fluid.
  * One scan per particle: each thread fills its own segment (fill_pass), then
@@ -430,14 +475,9 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
     }
     int64_t total = 0;
     for (int t = 0; t < T; t++) {
-        int64_t lo = n * t / T, hi = n * (t + 1) / T, shift = nl->base[t] - total;
-        if (shift > 0) {
-            memmove(nl->indices + total, nl->indices + nl->base[t],
-                    sizeof(int32_t) * nl->used[t]);
-#pragma omp parallel for num_threads(T) schedule(static)
-            for (int64_t i = lo; i < hi; i++)
-                off[i + 1] -= (int32_t)shift;
-        }
+        int64_t shift = nl->base[t] - total;
+        if (shift > 0 && shift_left(nl, total, nl->used[t], shift, n * t / T, n * (t + 1) / T, T))
+            return 1;
         total += nl->used[t];
     }
     return 0;

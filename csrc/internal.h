@@ -27,6 +27,8 @@ typedef struct {
     int64_t cap;                /* entries allocated in indices */
     int64_t *base, *room;       /* (threads) each thread's segment while filling */
     int64_t *used;              /* (threads) pairs of each thread's chunk, last build */
+    int32_t *spill;             /* scratch of the parallel close-up, grows */
+    int64_t spill_cap;
 } nlist_t;
 
 typedef struct {

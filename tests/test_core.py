@@ -106,6 +106,30 @@ def test_neighbour_lists_regrow_when_the_fluid_gets_denser(threads):
     assert np.diff(offsets).mean() > 40
 
 
+@pytest.mark.parametrize("count, box", [(60, 0.1), (2000, 0.3)])
+@pytest.mark.parametrize("threads", [2, 4])
+def test_neighbour_lists_are_the_same_for_every_thread_count(threads, count, box):
+    """Each thread fills its own segment of the index array and the segments
+    are then closed up in parallel; with few particles a segment's shift is
+    longer than each thread's part of it, with many shorter. Either way the
+    lists equal the one-thread lists and the brute force."""
+    rng = np.random.default_rng(count)
+    pts = rng.uniform(0.0, box, (count, 3))
+    lists = []
+    for t in (1, threads):
+        sim = Solver(_params(threads=t), pts)
+        for _ in range(2):     # the second build sizes the segments from the first
+            offsets, indices = sim.neighbors()
+        lists.append((offsets, indices[:offsets[-1]].copy(), sim.pos.copy()))
+    assert np.array_equal(lists[0][0], lists[1][0])
+    assert np.array_equal(lists[0][1], lists[1][1])
+    offsets, indices, pos = lists[1]
+    found = np.zeros((count, count), bool)
+    found[np.repeat(np.arange(count), np.diff(offsets)), indices] = True
+    assert np.array_equal(found, _brute_force(pos))
+    assert offsets[-1] > count
+
+
 def test_steps_are_the_same_for_every_thread_count():
     """Chunked sums in chunk order: the state after some steps does not
     depend on the number of threads, bit for bit."""
