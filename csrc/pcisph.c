@@ -74,7 +74,7 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     int64_t n = p->n;
     const float *x = p->pos, *y = x + n, *z = y + n;
     const float *vx = p->vel, *vy = vx + n, *vz = vy + n;
-    float *ax = p->acc_ext, *ay = ax + n, *az = ay + n;
+    float *ax = p->acc_ext, *ay = ax + n, *az = ay + n, *ap = p->acc_p;
     const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
     const float c = (float)(s->prm.viscosity / s->prm.time_step * s->prm.mass
                             / s->prm.rest_density);
@@ -106,8 +106,8 @@ static void external_forces(const weir_sim *s, weir_particles *p)
         ay[i] = gy + c * sy - kappa * ty + f * sup[1];
         az[i] = gz + c * sz - kappa * tz + f * sup[2];
         p->pressure[i] = 0.0f;
+        ap[i] = ap[n + i] = ap[2 * n + i] = 0.0f;
     }
-    memset(p->acc_p, 0, sizeof(float) * 3 * n);
 }
 
 /* x* = x + dt (v + dt (a_ext + a_p)) */
