@@ -392,7 +392,8 @@ static void split_segments(nlist_t *nl, int T)
 static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t lo, int64_t hi,
                       int T)
 {
-    int64_t part = (len + T - 1) / T, need = T * (part < d ? part : d);
+    int64_t part = (len + T - 1) / T, keep_n = part < d ? part : d;
+    int64_t need = (T - 1) * keep_n;   /* the last part reads nothing of a later one */
     if (need > nl->spill_cap) {
         int32_t *sp = realloc(nl->spill, sizeof(int32_t) * need);
         if (!sp) {
@@ -409,7 +410,7 @@ static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t 
         int64_t a0 = u * part < len ? u * part : len, a1 = a0 + part < len ? a0 + part : len;
         /* reads at [a0 + d, a1 + d); those in [a1, len) are later parts' */
         int64_t s0 = a0 + d > a1 ? a0 + d : a1, s1 = a1 + d < len ? a1 + d : len;
-        int32_t *keep = nl->spill + u * (part < d ? part : d);
+        int32_t *keep = nl->spill + u * keep_n;
         if (s1 > s0)
             memcpy(keep, a + s0, sizeof(int32_t) * (s1 - s0));
 #pragma omp barrier
