@@ -388,12 +388,15 @@ static void split_segments(nlist_t *nl, int T)
  * further on; what it reads from a later part (which that part's thread
  * may overwrite) it copies to its own scratch first, and after a barrier
  * each part is moved within itself. Serial, this move took about 1 % of a
- * 2-thread step at 50K particles. Returns 1 when out of memory. */
+ * 2-thread step at 50K particles. A shift beyond split_segments' head room
+ * (the first build, a regrow) is moved serially, once, without scratch.
+ * Returns 1 when out of memory. */
 static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t lo, int64_t hi,
                       int T)
 {
+    const int serial = d > len / 16 + 2048;
     int64_t part = (len + T - 1) / T, keep_n = part < d ? part : d;
-    int64_t need = (T - 1) * keep_n;   /* the last part reads nothing of a later one */
+    int64_t need = serial ? 0 : (T - 1) * keep_n;  /* the last part reads no later one */
     if (need > nl->spill_cap) {
         int32_t *sp = realloc(nl->spill, sizeof(int32_t) * need);
         if (!sp) {
@@ -404,13 +407,18 @@ static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t 
         nl->spill_cap = need;
     }
     int32_t *a = nl->indices + dst, *off = nl->offsets;
+    const int64_t span = serial ? 0 : len;   /* what the parts below move */
 #pragma omp parallel num_threads(T)
     {
         int u = omp_get_thread_num();
-        int64_t a0 = u * part < len ? u * part : len, a1 = a0 + part < len ? a0 + part : len;
-        /* reads at [a0 + d, a1 + d); those in [a1, len) are later parts' */
-        int64_t s0 = a0 + d > a1 ? a0 + d : a1, s1 = a1 + d < len ? a1 + d : len;
-        int32_t *keep = nl->spill + u * keep_n;
+        if (serial) {
+#pragma omp single
+            memmove(a, a + d, sizeof(int32_t) * len);
+        }
+        int64_t a0 = u * part < span ? u * part : span, a1 = a0 + part < span ? a0 + part : span;
+        /* reads at [a0 + d, a1 + d); those in [a1, span) are later parts' */
+        int64_t s0 = a0 + d > a1 ? a0 + d : a1, s1 = a1 + d < span ? a1 + d : span;
+        int32_t *keep = nl->spill ? nl->spill + u * keep_n : NULL;
         if (s1 > s0)
             memcpy(keep, a + s0, sizeof(int32_t) * (s1 - s0));
 #pragma omp barrier
@@ -418,7 +426,7 @@ static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t 
             memmove(a + a0, a + a0 + d, sizeof(int32_t) * (a1 - d - a0));
         if (s1 > s0)
             memcpy(a + s0 - d, keep, sizeof(int32_t) * (s1 - s0));
-        int64_t r0 = s1 > a0 + d ? s1 : a0 + d;     /* reads beyond len: no one writes there */
+        int64_t r0 = s1 > a0 + d ? s1 : a0 + d;     /* reads beyond span: no one writes there */
         if (a1 + d > r0)
             memcpy(a + r0 - d, a + r0, sizeof(int32_t) * (a1 + d - r0));
 #pragma omp for schedule(static)
