@@ -384,17 +384,16 @@ static void split_segments(nlist_t *nl, int T)
 
 /* Move thread segment indices[dst + d, dst + d + len) down to [dst, dst + len)
  * and shift the offsets of its particles [lo, hi) to match, with T threads.
- * Thread u writes the part [a_u, a_u+1) of the destination and reads d
+ * Thread u writes the part [a_u, a_(u+1)) of the destination and reads d
  * further on; what it reads from a later part (which that part's thread
  * may overwrite) it copies to its own scratch first, and after a barrier
  * each part is moved within itself. Serial, this move took about 1 % of a
- * 2-thread step at 50K particles. A shift beyond split_segments' head room
- * (the first build, a regrow) is moved serially, once, without scratch.
- * Returns 1 when out of memory. */
+ * 2-thread step at 50K particles. With serial set (the first build, whose
+ * equal shares leave shifts of several bytes per particle) it is moved by
+ * one thread, once, without scratch. Returns 1 when out of memory. */
 static int shift_left(nlist_t *nl, int64_t dst, int64_t len, int64_t d, int64_t lo, int64_t hi,
-                      int T)
+                      int T, int serial)
 {
-    const int serial = d > len / 16 + 2048;
     int64_t part = (len + T - 1) / T, keep_n = part < d ? part : d;
     int64_t need = serial ? 0 : (T - 1) * keep_n;  /* the last part reads no later one */
     if (need > nl->spill_cap) {
@@ -450,6 +449,10 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
     const int T = s->threads;
     int32_t *off = nl->offsets;
     off[0] = 0;
+    int64_t before = 0;
+    for (int t = 0; t < T; t++)
+        before += nl->used[t];
+    const int first = before == 0;   /* equal shares: long shifts, moved serially */
     split_segments(nl, T);
     int status = fill_pass(s, p, nl, start, src, nsrc, self, T);
     if (status < 0)
@@ -485,7 +488,8 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
     int64_t total = 0;
     for (int t = 0; t < T; t++) {
         int64_t shift = nl->base[t] - total;
-        if (shift > 0 && shift_left(nl, total, nl->used[t], shift, n * t / T, n * (t + 1) / T, T))
+        if (shift > 0
+            && shift_left(nl, total, nl->used[t], shift, n * t / T, n * (t + 1) / T, T, first))
             return 1;
         total += nl->used[t];
     }
