@@ -68,9 +68,8 @@ def plot(table, threads, path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(threads, [t / threads[0] for t in threads], "k:", label="ideal")
-    for key, row in table.items():
-        base = row[threads[0]]
-        ax.plot(threads, [base / row[t] for t in threads], "o-", label=" ".join(key))
+    for key, speedup in table.items():
+        ax.plot(threads, [speedup[t] for t in threads], "o-", label=" ".join(key))
     ax.axhline(1.8, color="r", lw=0.8, label="1.8 (P5)")
     ax.set_xlabel("threads")
     ax.set_ylabel(f"speedup over {threads[0]} thread(s)")
@@ -106,11 +105,12 @@ def main():
             raw.append(r)
             times = {t: r["blocks"][str(t)] for t in threads}
             median = {t: statistics.median(v) for t, v in times.items()}
-            pairs = [a / b for a, b in zip(times[threads[0]], times[threads[-1]])]
-            table[(scene, mode)] = median
+            ratios = {t: [a / b for a, b in zip(times[threads[0]], v)] for t, v in times.items()}
+            table[(scene, mode)] = {t: statistics.median(v) for t, v in ratios.items()}
+            last = ratios[threads[-1]]
             cells = " | ".join(f"{median[t]:.4f}" for t in threads)
             print(f"| dam {scene} | {r['fluid']:,} | {mode} | {cells} "
-                  f"| {statistics.median(pairs):.2f} | {min(pairs):.2f}-{max(pairs):.2f} "
+                  f"| {statistics.median(last):.2f} | {min(last):.2f}-{max(last):.2f} "
                   f"| {load} |", flush=True)
     (args.out / "threads.json").write_text(json.dumps(raw, indent=1))
     plot(table, threads, args.out / "threads.png")
