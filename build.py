@@ -30,7 +30,8 @@ VDB_HEADER = VDB_SRC / "weir_vdb.h"
 PACKAGE = ROOT / "python" / "weir"
 
 # -O3 with the x86-64-v2 level (SSE4.2, POPCNT), which every machine of this
-# kind has; OpenMP for the per-particle loops. -ffp-contract=off keeps a
+# kind has (csrc/simd.c's functions are compiled for AVX2 and chosen at run
+# time); OpenMP for the per-particle loops. -ffp-contract=off keeps a
 # float expression rounded as written (no FMA contraction), so results do not
 # depend on how the compiler fuses operations.
 CFLAGS = ["-O3", "-std=gnu99", "-fopenmp", "-ffp-contract=off", "-fno-math-errno",

@@ -96,6 +96,7 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->capacity = capacity;
     s->ker = kernel_make(4.0 * params->particle_radius);
     s->threads = params->threads > 0 ? params->threads : omp_get_max_threads();
+    s->simd = simd_available();
     s->delta = pcisph_delta(&s->prm, &s->ker);
     walls_init(s);
     s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));

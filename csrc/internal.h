@@ -45,6 +45,7 @@ struct weir_sim {
     kernel_t ker;
     int64_t capacity;
     int threads;
+    int simd;                   /* the solve's neighbour sums by simd.c (AVX2) */
     double delta;               /* PCISPH pressure coefficient */
     double wall_step;           /* table spacing in distance */
     float wall_rho[WEIR_WALL_SAMPLES + 1];   /* m * sum W over a wall */
@@ -86,6 +87,17 @@ void walls_init(weir_sim *s);
 float walls_density(const weir_sim *s, float x, float y, float z);
 void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
 void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
+
+/* simd.c */
+int simd_available(void);
+float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
+                int32_t k1, int64_t i, const kernel_t *ker);
+void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
+                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                   float s[3]);
+void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
+                   const float *vy, const float *vz, const int32_t *nb, int32_t k0, int32_t k1,
+                   int64_t i, const kernel_t *ker, float s[6]);
 
 /* pcisph.c */
 double pcisph_delta(const weir_params *prm, const kernel_t *ker);

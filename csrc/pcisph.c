@@ -35,6 +35,10 @@
  * stop early on it. The raw rho* is what the output reports.
  * Surface tension: Becker & Teschner 2007, a_i = -kappa sum_j (x_i - x_j) W_ij
  * (equal masses).
+ *
+ * On a CPU with AVX2 the fluid neighbour sums (the loops with a simd branch)
+ * run in simd.c, eight neighbours at a time; the scalar loops here are the
+ * reference and the fallback.
  */
 #include <math.h>
 #include <string.h>
@@ -85,19 +89,31 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     const float inv_pref = gnorm > 0.0 ? (float)(1.0 / (s->prm.rest_density * gnorm * s->ker.h))
                                        : 0.0f;
     const kernel_t ker = s->ker;
+    const int simd = s->simd;
 #pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
         float sx = 0.0f, sy = 0.0f, sz = 0.0f, tx = 0.0f, ty = 0.0f, tz = 0.0f, sup[3];
-        for (int32_t k = off[i]; k < off[i + 1]; k++) {
-            int32_t j = nb[k];
-            float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-            float w = kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
-            sx += (vx[j] - vx[i]) * w;
-            sy += (vy[j] - vy[i]) * w;
-            sz += (vz[j] - vz[i]) * w;
-            tx += dx * w;
-            ty += dy * w;
-            tz += dz * w;
+        if (simd) {
+            float sum[6];
+            simd_xsph_sum(x, y, z, vx, vy, vz, nb, off[i], off[i + 1], i, &ker, sum);
+            sx = sum[0];
+            sy = sum[1];
+            sz = sum[2];
+            tx = sum[3];
+            ty = sum[4];
+            tz = sum[5];
+        } else {
+            for (int32_t k = off[i]; k < off[i + 1]; k++) {
+                int32_t j = nb[k];
+                float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+                float w = kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
+                sx += (vx[j] - vx[i]) * w;
+                sy += (vy[j] - vy[i]) * w;
+                sz += (vz[j] - vz[i]) * w;
+                tx += dx * w;
+                ty += dy * w;
+                tz += dz * w;
+            }
         }
         walls_support(s, x[i], y[i], z[i], sup);
         float f = p->pressure[i] * inv_pref;
@@ -145,6 +161,7 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
     const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
     const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
+    const int simd = s->simd;
     const int64_t chunks = (n + WEIR_CHUNK - 1) / WEIR_CHUNK;
     double *part = s->chunk_sums;
 #pragma omp parallel for num_threads(s->threads) schedule(dynamic, 1)
@@ -153,11 +170,14 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
         int64_t hi = (c + 1) * WEIR_CHUNK < n ? (c + 1) * WEIR_CHUNK : n;
         for (int64_t i = c * WEIR_CHUNK; i < hi; i++) {
             float w = ker.w0, wb = 0.0f;
-            for (int32_t k = off[i]; k < off[i + 1]; k++) {
-                int32_t j = nb[k];
-                float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-                w += kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
-            }
+            if (simd)
+                w += simd_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker);
+            else
+                for (int32_t k = off[i]; k < off[i + 1]; k++) {
+                    int32_t j = nb[k];
+                    float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+                    w += kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
+                }
             for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
                 int32_t j = bnb[k];
                 float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
@@ -210,6 +230,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
     const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
     const kernel_t ker = s->ker;
+    const int simd = s->simd;
 #pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
         float sx = 0.0f, sy = 0.0f, sz = 0.0f, pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
@@ -224,16 +245,24 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
             bsy += f * dy;
             bsz += f * dz;
         }
-        for (int32_t k = off[i]; k < off[i + 1]; k++) {
-            int32_t j = nb[k];
-            float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-            float r = sqrtf(dx * dx + dy * dy + dz * dz);
-            if (r <= 0.0f)
-                continue;
-            float f = (pi + pr[j]) * kernel_grad_scale(&ker, r);
-            sx += f * dx;
-            sy += f * dy;
-            sz += f * dz;
+        if (simd) {
+            float sum[3];
+            simd_grad_sum(x, y, z, pr, nb, off[i], off[i + 1], i, &ker, sum);
+            sx = sum[0];
+            sy = sum[1];
+            sz = sum[2];
+        } else {
+            for (int32_t k = off[i]; k < off[i + 1]; k++) {
+                int32_t j = nb[k];
+                float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+                float r = sqrtf(dx * dx + dy * dy + dz * dz);
+                if (r <= 0.0f)
+                    continue;
+                float f = (pi + pr[j]) * kernel_grad_scale(&ker, r);
+                sx += f * dx;
+                sy += f * dy;
+                sz += f * dz;
+            }
         }
         float g[3];
         walls_gradient(s, x[i], y[i], z[i], g);

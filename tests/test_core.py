@@ -1,4 +1,6 @@
 """The C core's building blocks: kernel, neighbour search, wrapper checks."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -146,6 +148,38 @@ def test_steps_are_the_same_for_every_thread_count():
     assert np.array_equal(states[0][0], states[1][0])
     assert np.array_equal(states[0][1], states[1][1])
     assert states[0][2] == states[1][2]
+
+
+def _has_avx2():
+    cpuinfo = Path("/proc/cpuinfo")
+    return cpuinfo.exists() and " avx2" in cpuinfo.read_text()
+
+
+def test_vector_and_scalar_neighbour_sums_agree(monkeypatch):
+    """simd.c's AVX2 sums (density, pressure force, XSPH, surface tension)
+    add the scalar loops' kernel values in another order: one step of each
+    path must agree to rounding, and on an AVX2 CPU differ in the last bits
+    (else the vector path did not run)."""
+    d = H / 2
+    axes = [d / 2 + d * np.arange(k) for k in (20, 12, 10)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts += np.random.default_rng(3).uniform(-0.05 * d, 0.05 * d, pts.shape)
+    runs = {}
+    for simd in ("0", "1"):
+        monkeypatch.setenv("WEIR_SIMD", simd)
+        sim = Solver(_params(threads=2, viscosity=0.05, surface_tension=0.5,
+                             min_iterations=2, max_iterations=2), pts)
+        sim.step()
+        runs[simd] = sim
+    a, b = runs["0"], runs["1"]
+    assert np.array_equal(a.ids, b.ids)
+    # density: sums of ~30 kernel values, float32 rounding
+    assert np.abs(a.density - b.density).max() < 2e-6 * a.density.max()
+    # the pressure solve amplifies density differences; velocities of order 1 m/s
+    assert np.abs(a.vel - b.vel).max() < 1e-4 * np.abs(a.vel).max()
+    assert np.abs(a.vel).max() > 0.1
+    if _has_avx2():
+        assert not np.array_equal(a.vel, b.vel)
 
 
 def test_sort_permutes_every_array_consistently():

@@ -1,0 +1,167 @@
+/* simd.c: the fluid neighbour sums of pcisph.c (density, pressure force,
+ * XSPH and surface tension), eight neighbours at a time with AVX2 gathers,
+ * for CPUs that have AVX2 (checked once, at run time: the rest of the core
+ * is built for x86-64-v2). Set WEIR_SIMD=0 to use the scalar loops.
+ *
+ * They compute what the scalar loops in pcisph.c do, kernel for kernel, but
+ * add in a different order, so the last bits of a sum differ from the
+ * scalar path's; within one machine the result is still the same for every
+ * thread count. The tail of a list is a masked gather whose idle lanes read
+ * particle i itself, so they see r = 0 and add nothing.
+ */
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+
+#define AVX2 __attribute__((target("avx2")))
+
+AVX2 static inline float hsum(__m256 v)
+{
+    __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+    s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+    return _mm_cvtss_f32(s);
+}
+
+/* Lanes k .. k + 7 of a list ending at k1: the active-lane mask. */
+AVX2 static inline __m256i tail_mask(int32_t k, int32_t k1)
+{
+    return _mm256_cmpgt_epi32(_mm256_set1_epi32(k1 - k),
+                              _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+}
+
+/* W(r) of kernel.h on eight distances, zero at and beyond h */
+AVX2 static inline __m256 kernel_w8(__m256 r, const kernel_t *ker)
+{
+    const __m256 one = _mm256_set1_ps(1.0f), kk = _mm256_set1_ps(ker->k);
+    __m256 q = r * _mm256_set1_ps(ker->inv_h), a = one - q;
+    __m256 inner = kk * (_mm256_set1_ps(6.0f) * q * q * (q - one) + one);
+    __m256 outer = _mm256_set1_ps(2.0f) * kk * a * a * a;
+    __m256 w = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, _mm256_set1_ps(0.5f), _CMP_LE_OQ));
+    return _mm256_and_ps(w, _mm256_cmp_ps(q, one, _CMP_LT_OQ));
+}
+
+/* sum over j in nb[k0, k1) of W(|x_i - x_j|) (eq. (7), fluid part) */
+AVX2 float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb,
+                     int32_t k0, int32_t k1, int64_t i, const kernel_t *ker)
+{
+    const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
+    __m256 acc = _mm256_setzero_ps();
+    for (int32_t k = k0; k < k1; k += 8) {
+        __m256i mask = tail_mask(k, k1);
+        __m256 m = _mm256_castsi256_ps(mask);
+        __m256i j = _mm256_maskload_epi32(nb + k, mask);
+        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
+        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
+        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
+        acc += _mm256_and_ps(kernel_w8(_mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), ker), m);
+    }
+    return hsum(acc);
+}
+
+/* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8)) */
+AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
+                        const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                        const kernel_t *ker, float s[3])
+{
+    const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
+    const __m256 pi = _mm256_set1_ps(pr[i]), zero = _mm256_setzero_ps();
+    const __m256 inv_h = _mm256_set1_ps(ker->inv_h), l_h2 = _mm256_set1_ps(ker->l_h2);
+    const __m256 l_h = _mm256_set1_ps(ker->l_h), one = _mm256_set1_ps(1.0f);
+    const __m256 half = _mm256_set1_ps(0.5f), three = _mm256_set1_ps(3.0f);
+    const __m256 two = _mm256_set1_ps(2.0f);
+    __m256 sx = zero, sy = zero, sz = zero;
+    for (int32_t k = k0; k < k1; k += 8) {
+        __m256i mask = tail_mask(k, k1);
+        __m256 m = _mm256_castsi256_ps(mask);
+        __m256i j = _mm256_maskload_epi32(nb + k, mask);
+        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
+        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
+        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
+        __m256 pj = _mm256_mask_i32gather_ps(zero, pr, j, m, 4);
+        __m256 r = _mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), q = r * inv_h, a = one - q;
+        __m256 inner = l_h2 * (three * q - two), outer = zero - l_h * a * a / r;
+        __m256 g = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, half, _CMP_LE_OQ));
+        __m256 live = _mm256_and_ps(_mm256_cmp_ps(q, one, _CMP_LT_OQ),
+                                    _mm256_cmp_ps(r, zero, _CMP_GT_OQ));
+        __m256 f = _mm256_and_ps((pi + pj) * g, live);
+        sx += f * dx;
+        sy += f * dy;
+        sz += f * dz;
+    }
+    s[0] = hsum(sx);
+    s[1] = hsum(sy);
+    s[2] = hsum(sz);
+}
+
+/* s[0..2] = sum of (v_j - v_i) W_ij (XSPH), s[3..5] = sum of (x_i - x_j) W_ij
+ * (surface tension), over j in nb[k0, k1) */
+AVX2 void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
+                        const float *vy, const float *vz, const int32_t *nb, int32_t k0,
+                        int32_t k1, int64_t i, const kernel_t *ker, float s[6])
+{
+    const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
+    const __m256 ui = _mm256_set1_ps(vx[i]), vi = _mm256_set1_ps(vy[i]), wi = _mm256_set1_ps(vz[i]);
+    __m256 acc[6];
+    for (int c = 0; c < 6; c++)
+        acc[c] = _mm256_setzero_ps();
+    for (int32_t k = k0; k < k1; k += 8) {
+        __m256i mask = tail_mask(k, k1);
+        __m256 m = _mm256_castsi256_ps(mask);
+        __m256i j = _mm256_maskload_epi32(nb + k, mask);
+        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
+        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
+        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
+        __m256 w = _mm256_and_ps(kernel_w8(_mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), ker), m);
+        acc[0] += (_mm256_mask_i32gather_ps(ui, vx, j, m, 4) - ui) * w;
+        acc[1] += (_mm256_mask_i32gather_ps(vi, vy, j, m, 4) - vi) * w;
+        acc[2] += (_mm256_mask_i32gather_ps(wi, vz, j, m, 4) - wi) * w;
+        acc[3] += dx * w;
+        acc[4] += dy * w;
+        acc[5] += dz * w;
+    }
+    for (int c = 0; c < 6; c++)
+        s[c] = hsum(acc[c]);
+}
+
+/* 1 if this CPU has AVX2 and WEIR_SIMD is not set to 0. */
+int simd_available(void)
+{
+    const char *env = getenv("WEIR_SIMD");
+    if (env && strcmp(env, "0") == 0)
+        return 0;
+    return __builtin_cpu_supports("avx2");
+}
+
+#else
+
+float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
+                int32_t k1, int64_t i, const kernel_t *ker)
+{
+    return 0.0f;
+}
+
+void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
+                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                   float s[3])
+{
+    s[0] = s[1] = s[2] = 0.0f;
+}
+
+void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
+                   const float *vy, const float *vz, const int32_t *nb, int32_t k0, int32_t k1,
+                   int64_t i, const kernel_t *ker, float s[6])
+{
+    memset(s, 0, 6 * sizeof(float));
+}
+
+int simd_available(void)
+{
+    return 0;
+}
+
+#endif
