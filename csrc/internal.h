@@ -91,7 +91,7 @@ void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
 /* simd.c */
 int simd_available(void);
 float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
-                int32_t k1, int64_t i, const kernel_t *ker);
+                int32_t k1, int64_t i, const kernel_t *ker, float w0);
 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
                    const int32_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
                    float s[3]);

@@ -36,9 +36,9 @@
  * Surface tension: Becker & Teschner 2007, a_i = -kappa sum_j (x_i - x_j) W_ij
  * (equal masses).
  *
- * On a CPU with AVX2 the fluid neighbour sums (the loops with a simd branch)
- * run in simd.c, eight neighbours at a time; the scalar loops here are the
- * reference and the fallback.
+ * On a CPU with AVX2 the fluid neighbour sums run in simd.c, eight
+ * neighbours at a time; scalar_wsum, scalar_grad_sum and scalar_xsph_sum
+ * here are the reference and the fallback.
  */
 #include <math.h>
 #include <string.h>
@@ -68,6 +68,58 @@ double pcisph_delta(const weir_params *prm, const kernel_t *ker)
     return -1.0 / (beta * (-dot - sgg));
 }
 
+/* The fluid neighbour sums, one neighbour at a time: the reference for
+ * simd.c's functions of the same names and arguments, and the fallback. */
+static inline float scalar_wsum(const float *x, const float *y, const float *z,
+                                const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                                const kernel_t *ker, float w)
+{
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+        w += kernel_w(ker, sqrtf(dx * dx + dy * dy + dz * dz));
+    }
+    return w;
+}
+
+static inline void scalar_grad_sum(const float *x, const float *y, const float *z,
+                                   const float *pr, const int32_t *nb, int32_t k0, int32_t k1,
+                                   int64_t i, const kernel_t *ker, float s[3])
+{
+    s[0] = s[1] = s[2] = 0.0f;
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+        float r = sqrtf(dx * dx + dy * dy + dz * dz);
+        if (r <= 0.0f)
+            continue;
+        float f = (pr[i] + pr[j]) * kernel_grad_scale(ker, r);
+        s[0] += f * dx;
+        s[1] += f * dy;
+        s[2] += f * dz;
+    }
+}
+
+static inline void scalar_xsph_sum(const float *x, const float *y, const float *z,
+                                   const float *vx, const float *vy, const float *vz,
+                                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                                   const kernel_t *ker, float s[6])
+{
+    for (int c = 0; c < 6; c++)
+        s[c] = 0.0f;
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+        float w = kernel_w(ker, sqrtf(dx * dx + dy * dy + dz * dz));
+        s[0] += (vx[j] - vx[i]) * w;
+        s[1] += (vy[j] - vy[i]) * w;
+        s[2] += (vz[j] - vz[i]) * w;
+        s[3] += dx * w;
+        s[4] += dy * w;
+        s[5] += dz * w;
+    }
+}
+
 /* Gravity, XSPH viscosity and the walls' hydrostatic support (walls.c) from
  * the positions and velocities at the start of the step; resets pressure and
  * pressure acceleration. The support is scaled by min(1, p_i / (rho0 |g| h))
@@ -92,35 +144,17 @@ static void external_forces(const weir_sim *s, weir_particles *p)
     const int simd = s->simd;
 #pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f, tx = 0.0f, ty = 0.0f, tz = 0.0f, sup[3];
-        if (simd) {
-            float sum[6];
+        float sum[6], sup[3];
+        if (simd)
             simd_xsph_sum(x, y, z, vx, vy, vz, nb, off[i], off[i + 1], i, &ker, sum);
-            sx = sum[0];
-            sy = sum[1];
-            sz = sum[2];
-            tx = sum[3];
-            ty = sum[4];
-            tz = sum[5];
-        } else {
-            for (int32_t k = off[i]; k < off[i + 1]; k++) {
-                int32_t j = nb[k];
-                float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-                float w = kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
-                sx += (vx[j] - vx[i]) * w;
-                sy += (vy[j] - vy[i]) * w;
-                sz += (vz[j] - vz[i]) * w;
-                tx += dx * w;
-                ty += dy * w;
-                tz += dz * w;
-            }
-        }
+        else
+            scalar_xsph_sum(x, y, z, vx, vy, vz, nb, off[i], off[i + 1], i, &ker, sum);
         walls_support(s, x[i], y[i], z[i], sup);
         float f = p->pressure[i] * inv_pref;
         f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
-        ax[i] = gx + c * sx - kappa * tx + f * sup[0];
-        ay[i] = gy + c * sy - kappa * ty + f * sup[1];
-        az[i] = gz + c * sz - kappa * tz + f * sup[2];
+        ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
+        ay[i] = gy + c * sum[1] - kappa * sum[4] + f * sup[1];
+        az[i] = gz + c * sum[2] - kappa * sum[5] + f * sup[2];
         p->pressure[i] = 0.0f;
         ap[i] = ap[n + i] = ap[2 * n + i] = 0.0f;
     }
@@ -169,15 +203,9 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
         double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
         int64_t hi = (c + 1) * WEIR_CHUNK < n ? (c + 1) * WEIR_CHUNK : n;
         for (int64_t i = c * WEIR_CHUNK; i < hi; i++) {
-            float w = ker.w0, wb = 0.0f;
-            if (simd)
-                w += simd_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker);
-            else
-                for (int32_t k = off[i]; k < off[i + 1]; k++) {
-                    int32_t j = nb[k];
-                    float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-                    w += kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
-                }
+            float wb = 0.0f;
+            float w = simd ? simd_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker, ker.w0)
+                           : scalar_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker, ker.w0);
             for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
                 int32_t j = bnb[k];
                 float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
@@ -233,7 +261,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const int simd = s->simd;
 #pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < n; i++) {
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f, pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
+        float pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
         for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
             int32_t j = bnb[k];
             float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
@@ -245,30 +273,16 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
             bsy += f * dy;
             bsz += f * dz;
         }
-        if (simd) {
-            float sum[3];
+        float sum[3];
+        if (simd)
             simd_grad_sum(x, y, z, pr, nb, off[i], off[i + 1], i, &ker, sum);
-            sx = sum[0];
-            sy = sum[1];
-            sz = sum[2];
-        } else {
-            for (int32_t k = off[i]; k < off[i + 1]; k++) {
-                int32_t j = nb[k];
-                float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-                float r = sqrtf(dx * dx + dy * dy + dz * dz);
-                if (r <= 0.0f)
-                    continue;
-                float f = (pi + pr[j]) * kernel_grad_scale(&ker, r);
-                sx += f * dx;
-                sy += f * dy;
-                sz += f * dz;
-            }
-        }
+        else
+            scalar_grad_sum(x, y, z, pr, nb, off[i], off[i + 1], i, &ker, sum);
         float g[3];
         walls_gradient(s, x[i], y[i], z[i], g);
-        ax[i] = -c * sx + cw * pi * (g[0] - bsx);
-        ay[i] = -c * sy + cw * pi * (g[1] - bsy);
-        az[i] = -c * sz + cw * pi * (g[2] - bsz);
+        ax[i] = -c * sum[0] + cw * pi * (g[0] - bsx);
+        ay[i] = -c * sum[1] + cw * pi * (g[1] - bsy);
+        az[i] = -c * sum[2] + cw * pi * (g[2] - bsz);
     }
 }
 

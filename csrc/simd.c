@@ -27,11 +27,28 @@ AVX2 static inline float hsum(__m256 v)
     return _mm_cvtss_f32(s);
 }
 
-/* Lanes k .. k + 7 of a list ending at k1: the active-lane mask. */
-AVX2 static inline __m256i tail_mask(int32_t k, int32_t k1)
+/* Lanes k .. k + 7 of a neighbour list ending at k1: which are active (m),
+ * their indices (j) and x_i - x_j per axis; idle lanes read particle i
+ * itself, so their differences are zero. */
+typedef struct {
+    __m256 m;
+    __m256i j;
+    __m256 dx, dy, dz;
+} lanes;
+
+AVX2 static inline lanes load_lanes(const float *x, const float *y, const float *z,
+                                    const int32_t *nb, int32_t k, int32_t k1, __m256 xi,
+                                    __m256 yi, __m256 zi)
 {
-    return _mm256_cmpgt_epi32(_mm256_set1_epi32(k1 - k),
-                              _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    lanes l;
+    __m256i mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(k1 - k),
+                                      _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    l.m = _mm256_castsi256_ps(mask);
+    l.j = _mm256_maskload_epi32(nb + k, mask);
+    l.dx = xi - _mm256_mask_i32gather_ps(xi, x, l.j, l.m, 4);
+    l.dy = yi - _mm256_mask_i32gather_ps(yi, y, l.j, l.m, 4);
+    l.dz = zi - _mm256_mask_i32gather_ps(zi, z, l.j, l.m, 4);
+    return l;
 }
 
 /* W(r) of kernel.h on eight distances, zero at and beyond h */
@@ -45,22 +62,18 @@ AVX2 static inline __m256 kernel_w8(__m256 r, const kernel_t *ker)
     return _mm256_and_ps(w, _mm256_cmp_ps(q, one, _CMP_LT_OQ));
 }
 
-/* sum over j in nb[k0, k1) of W(|x_i - x_j|) (eq. (7), fluid part) */
+/* w0 + the sum over j in nb[k0, k1) of W(|x_i - x_j|) (eq. (7), fluid part) */
 AVX2 float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb,
-                     int32_t k0, int32_t k1, int64_t i, const kernel_t *ker)
+                     int32_t k0, int32_t k1, int64_t i, const kernel_t *ker, float w0)
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
     __m256 acc = _mm256_setzero_ps();
     for (int32_t k = k0; k < k1; k += 8) {
-        __m256i mask = tail_mask(k, k1);
-        __m256 m = _mm256_castsi256_ps(mask);
-        __m256i j = _mm256_maskload_epi32(nb + k, mask);
-        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
-        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
-        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
-        acc += _mm256_and_ps(kernel_w8(_mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), ker), m);
+        lanes l = load_lanes(x, y, z, nb, k, k1, xi, yi, zi);
+        __m256 r = _mm256_sqrt_ps(l.dx * l.dx + l.dy * l.dy + l.dz * l.dz);
+        acc += _mm256_and_ps(kernel_w8(r, ker), l.m);
     }
-    return hsum(acc);
+    return w0 + hsum(acc);
 }
 
 /* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8)) */
@@ -76,13 +89,9 @@ AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const fl
     const __m256 two = _mm256_set1_ps(2.0f);
     __m256 sx = zero, sy = zero, sz = zero;
     for (int32_t k = k0; k < k1; k += 8) {
-        __m256i mask = tail_mask(k, k1);
-        __m256 m = _mm256_castsi256_ps(mask);
-        __m256i j = _mm256_maskload_epi32(nb + k, mask);
-        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
-        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
-        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
-        __m256 pj = _mm256_mask_i32gather_ps(zero, pr, j, m, 4);
+        lanes l = load_lanes(x, y, z, nb, k, k1, xi, yi, zi);
+        __m256 dx = l.dx, dy = l.dy, dz = l.dz;
+        __m256 pj = _mm256_mask_i32gather_ps(zero, pr, l.j, l.m, 4);
         __m256 r = _mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), q = r * inv_h, a = one - q;
         __m256 inner = l_h2 * (three * q - two), outer = zero - l_h * a * a / r;
         __m256 g = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, half, _CMP_LE_OQ));
@@ -110,19 +119,15 @@ AVX2 void simd_xsph_sum(const float *x, const float *y, const float *z, const fl
     for (int c = 0; c < 6; c++)
         acc[c] = _mm256_setzero_ps();
     for (int32_t k = k0; k < k1; k += 8) {
-        __m256i mask = tail_mask(k, k1);
-        __m256 m = _mm256_castsi256_ps(mask);
-        __m256i j = _mm256_maskload_epi32(nb + k, mask);
-        __m256 dx = xi - _mm256_mask_i32gather_ps(xi, x, j, m, 4);
-        __m256 dy = yi - _mm256_mask_i32gather_ps(yi, y, j, m, 4);
-        __m256 dz = zi - _mm256_mask_i32gather_ps(zi, z, j, m, 4);
-        __m256 w = _mm256_and_ps(kernel_w8(_mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), ker), m);
-        acc[0] += (_mm256_mask_i32gather_ps(ui, vx, j, m, 4) - ui) * w;
-        acc[1] += (_mm256_mask_i32gather_ps(vi, vy, j, m, 4) - vi) * w;
-        acc[2] += (_mm256_mask_i32gather_ps(wi, vz, j, m, 4) - wi) * w;
-        acc[3] += dx * w;
-        acc[4] += dy * w;
-        acc[5] += dz * w;
+        lanes l = load_lanes(x, y, z, nb, k, k1, xi, yi, zi);
+        __m256 r = _mm256_sqrt_ps(l.dx * l.dx + l.dy * l.dy + l.dz * l.dz);
+        __m256 w = _mm256_and_ps(kernel_w8(r, ker), l.m);
+        acc[0] += (_mm256_mask_i32gather_ps(ui, vx, l.j, l.m, 4) - ui) * w;
+        acc[1] += (_mm256_mask_i32gather_ps(vi, vy, l.j, l.m, 4) - vi) * w;
+        acc[2] += (_mm256_mask_i32gather_ps(wi, vz, l.j, l.m, 4) - wi) * w;
+        acc[3] += l.dx * w;
+        acc[4] += l.dy * w;
+        acc[5] += l.dz * w;
     }
     for (int c = 0; c < 6; c++)
         s[c] = hsum(acc[c]);
@@ -140,9 +145,9 @@ int simd_available(void)
 #else
 
 float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
-                int32_t k1, int64_t i, const kernel_t *ker)
+                int32_t k1, int64_t i, const kernel_t *ker, float w0)
 {
-    return 0.0f;
+    return w0;
 }
 
 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
