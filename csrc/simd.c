@@ -139,6 +139,7 @@ int simd_available(void)
     const char *env = getenv("WEIR_SIMD");
     if (env && strcmp(env, "0") == 0)
         return 0;
+    __builtin_cpu_init();   /* libgcc's detection; it also checks XCR0 for OS AVX support */
     return __builtin_cpu_supports("avx2");
 }
 
