@@ -111,17 +111,22 @@ def _worker(cfg):
     print("WEIR " + json.dumps(out), flush=True)
 
 
+def run_child(argv, tag, env=None):
+    """Run a Python child (argv after the interpreter) and return the JSON it
+    printed on its line starting with ``tag + " "``."""
+    res = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env)
+    for line in res.stdout.splitlines():
+        if line.startswith(tag + " "):
+            return json.loads(line[len(tag) + 1:])
+    raise RuntimeError(f"{' '.join(argv)} failed:\n{res.stdout}\n{res.stderr}")
+
+
 def run_weir(**cfg):
     """Time one Weir configuration in a child process; returns its dict.
     cfg: scene ("dam", "scaled" or "cbd"), dam (nx, ny, nz, depth) or n,
     mode ("fixed10" or "1%"), threads, warm, steps; method for "cbd"."""
     env = dict(os.environ, OMP_NUM_THREADS=str(cfg["threads"]))
-    res = subprocess.run([sys.executable, __file__, json.dumps(cfg)], capture_output=True,
-                         text=True, env=env)
-    for line in res.stdout.splitlines():
-        if line.startswith("WEIR "):
-            return json.loads(line[5:])
-    raise RuntimeError(f"weir run {cfg} failed:\n{res.stdout}\n{res.stderr}")
+    return run_child([__file__, json.dumps(cfg)], "WEIR", env)
 
 
 def load():

@@ -17,7 +17,6 @@ table, writes threads.png/.json.
 import json
 import os
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -54,12 +53,7 @@ def _child(cfg):
 
 
 def run_case(**cfg):
-    res = subprocess.run([sys.executable, __file__, "--child", json.dumps(cfg)],
-                         capture_output=True, text=True)
-    for line in res.stdout.splitlines():
-        if line.startswith("THREADS "):
-            return json.loads(line[8:])
-    raise RuntimeError(f"case {cfg} failed:\n{res.stdout}\n{res.stderr}")
+    return benchlib.run_child([__file__, "--child", json.dumps(cfg)], "THREADS")
 
 
 def plot(table, threads, path):
