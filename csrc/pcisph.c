@@ -69,7 +69,8 @@ double pcisph_delta(const weir_params *prm, const kernel_t *ker)
 }
 
 /* The fluid neighbour sums, one neighbour at a time: the reference for
- * simd.c's functions of the same names and arguments, and the fallback. */
+ * simd.c's simd_wsum, simd_grad_sum and simd_xsph_sum (same arguments), and
+ * the fallback. */
 static inline float scalar_wsum(const float *x, const float *y, const float *z,
                                 const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
                                 const kernel_t *ker, float w)
