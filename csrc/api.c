@@ -60,16 +60,21 @@ static int check_params(const weir_params *p)
     return 0;
 }
 
-/* The per-thread segment tables of a neighbour list; 1 on success. */
-static int segments_new(nlist_t *nl, int threads)
+/* The per-thread tables of a neighbour list and its halo start per brick;
+ * 1 on success. */
+static int nlist_new(nlist_t *nl, int threads, int64_t cap, int64_t nbricks)
 {
+    nl->cap = cap;
+    nl->indices = malloc(sizeof(uint16_t) * (cap + 8));
     nl->base = calloc((size_t)threads, sizeof(int64_t));
     nl->room = calloc((size_t)threads, sizeof(int64_t));
     nl->used = calloc((size_t)threads, sizeof(int64_t));
-    return nl->base && nl->room && nl->used;
+    nl->buf = calloc((size_t)threads, sizeof(float *));
+    nl->run_at = malloc(sizeof(int32_t) * (nbricks + 1));
+    return nl->indices && nl->base && nl->room && nl->used && nl->buf && nl->run_at;
 }
 
-static void nlist_free(nlist_t *nl)
+static void nlist_free(nlist_t *nl, int threads)
 {
     free(nl->offsets);
     free(nl->indices);
@@ -77,6 +82,12 @@ static void nlist_free(nlist_t *nl)
     free(nl->room);
     free(nl->used);
     free(nl->spill);
+    free(nl->run_at);
+    free(nl->run_lo);
+    free(nl->run_len);
+    for (int t = 0; nl->buf && t < threads; t++)
+        free(nl->buf[t]);
+    free(nl->buf);
 }
 
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
@@ -99,25 +110,23 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->simd = simd_available();
     s->delta = pcisph_delta(&s->prm, &s->ker);
     walls_init(s);
-    s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));
-    s->nl.cap = 40 * capacity + 1024;
-    s->nl.indices = malloc(sizeof(int32_t) * s->nl.cap);
-    /* empty fluid-boundary lists until a boundary is set: the loops over
-     * them then run zero times, with no branch on the method */
-    s->bnl.offsets = calloc(capacity + 1, sizeof(int32_t));
-    s->bnl.cap = 1024;
-    s->bnl.indices = malloc(sizeof(int32_t) * s->bnl.cap);
-    int ok = segments_new(&s->nl, s->threads) && segments_new(&s->bnl, s->threads);
-    s->cand = calloc((size_t)s->threads, sizeof(cand_t));
-    s->chunk_sums = calloc((size_t)(4 * (capacity / WEIR_CHUNK + 1)), sizeof(double));
-    ok = ok && s->cand && s->chunk_sums;
-    if (!ok || !s->nl.offsets || !s->nl.indices || !s->bnl.offsets
-        || !s->bnl.indices) {
-        weir_set_error("out of memory for %lld particles", (long long)capacity);
+    if (grid_init(s)) {
         weir_sim_free(s);
         return NULL;
     }
-    if (grid_init(s)) {
+    s->nl.offsets = malloc(sizeof(int32_t) * (capacity + 1));
+    /* empty fluid-boundary lists until a boundary is set: the loops over
+     * them then run zero times, with no branch on the method */
+    s->bnl.offsets = calloc(capacity + 1, sizeof(int32_t));
+    const int64_t nb = s->grid.nbricks;
+    int ok = nlist_new(&s->nl, s->threads, 40 * capacity + 1024, nb)
+             && nlist_new(&s->bnl, s->threads, 1024, nb);
+    s->cand = calloc((size_t)s->threads, sizeof(cand_t));
+    int64_t sums = capacity / WEIR_CHUNK + 1;
+    sums = nb + 1 > sums ? nb + 1 : sums;
+    s->chunk_sums = calloc((size_t)(4 * sums), sizeof(double));
+    if (!ok || !s->cand || !s->chunk_sums || !s->nl.offsets || !s->bnl.offsets) {
+        weir_set_error("out of memory for %lld particles", (long long)capacity);
         weir_sim_free(s);
         return NULL;
     }
@@ -129,8 +138,8 @@ void weir_sim_free(weir_sim *s)
     if (!s)
         return;
     grid_free(&s->grid);
-    nlist_free(&s->nl);
-    nlist_free(&s->bnl);
+    nlist_free(&s->nl, s->threads);
+    nlist_free(&s->bnl, s->threads);
     for (int t = 0; s->cand && t < s->threads; t++) {
         free(s->cand[t].x);
         free(s->cand[t].j);
@@ -187,8 +196,19 @@ int weir_sim_neighbors(weir_sim *s, weir_particles *p, int32_t *offsets, int32_t
                        (long long)total, (long long)capacity);
         return 1;
     }
+    int32_t *global = malloc(sizeof(int32_t) * (s->nl.buf_cap > 0 ? s->nl.buf_cap : 1));
+    if (!global) {
+        weir_set_error("out of memory");
+        return 1;
+    }
+    const grid_t *g = &s->grid;
     memcpy(offsets, s->nl.offsets, sizeof(int32_t) * (p->n + 1));
-    memcpy(indices, s->nl.indices, sizeof(int32_t) * total);
+    for (int64_t a = 0; a < g->nact; a++) {
+        halo_index(&s->nl, a, global);
+        for (int64_t k = offsets[g->act_first[a]]; k < offsets[g->act_first[a + 1]]; k++)
+            indices[k] = global[s->nl.indices[k]];
+    }
+    free(global);
     return 0;
 }
 

@@ -8,6 +8,9 @@
 #define WEIR_WALL_SAMPLES 512   /* table entries over 0 <= distance <= h */
 #define WEIR_EDGE_SAMPLES 64    /* per axis of the edge tables */
 #define WEIR_CHUNK 1024         /* particles per unit of work handed to a free thread */
+#define WEIR_BRICK 4            /* cells per axis of a brick, the solve's unit of work */
+#define WEIR_HALO_MAX 65536     /* particles in a brick's halo: 16-bit neighbour indices */
+#define WEIR_HALO_ROWS 6        /* float rows of a thread's halo copy */
 
 typedef struct {
     int32_t dims[3];            /* cells per axis, cell size h */
@@ -19,16 +22,32 @@ typedef struct {
     int32_t *count;             /* (threads, ncells) per-thread cursors of the sort */
     int32_t *key;               /* (capacity) rank of each particle's cell */
     int32_t *perm;              /* (capacity) sorted slot -> old index */
+    int64_t nbricks;            /* aligned blocks of WEIR_BRICK^3 cells: z-order ranks in a row */
+    int32_t *brick_rank;        /* (nbricks + 1) first cell rank of each brick */
+    int32_t *brick_cell;        /* (nbricks) linear index of its lowest cell */
+    int64_t nact;               /* bricks holding fluid this step */
+    int32_t *act;               /* (nbricks) their brick numbers, in z-order */
+    int32_t *act_first;         /* (nbricks + 1) the first fluid particle of each, then n */
 } grid_t;
 
+/* Neighbour lists of the fluid in one source set (the fluid or the
+ * boundary particles). The index of a neighbour is its place in the halo of
+ * its particle's brick: the source particles in the brick's cells and the
+ * cells around them, taken as runs of consecutive particles. A loop over a
+ * brick copies the halo once (halo_copy) and reads neighbours there. */
 typedef struct {
     int32_t *offsets;           /* (capacity + 1) CSR */
-    int32_t *indices;
+    uint16_t *indices;          /* cap + 8 (a vector load may read 7 past the end) */
     int64_t cap;                /* entries allocated in indices */
     int64_t *base, *room;       /* (threads) each thread's segment while filling */
     int64_t *used;              /* (threads) pairs of each thread's chunk, last build */
-    int32_t *spill;             /* scratch of the parallel close-up, grows */
+    uint16_t *spill;            /* scratch of the parallel close-up, grows */
     int64_t spill_cap;
+    int32_t *run_at;            /* (nbricks + 1) first run of each active brick's halo */
+    int32_t *run_lo, *run_len;  /* the runs: first source particle, length */
+    int64_t run_cap;
+    float **buf;                /* (threads) halo copies, WEIR_HALO_ROWS rows of buf_cap */
+    int64_t buf_cap;
 } nlist_t;
 
 typedef struct {
@@ -64,7 +83,7 @@ struct weir_sim {
     weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
     nlist_t bnl;                /* fluid-boundary */
-    double *chunk_sums;         /* (4 per WEIR_CHUNK particles) sums in chunk order */
+    double *chunk_sums;         /* (4 per brick or WEIR_CHUNK particles) sums in their order */
     cand_t *cand;               /* (threads) neighbour search scratch, grows */
 };
 
@@ -76,6 +95,9 @@ void grid_free(grid_t *g);
 void grid_sort(weir_sim *s, weir_particles *p);
 int grid_neighbors(weir_sim *s, const weir_particles *p);
 int grid_sort_boundary(weir_sim *s, weir_boundary *b);
+void halo_copy(const nlist_t *nl, int64_t a, const float *src, int64_t stride, int rows,
+               float *dst);
+void halo_index(const nlist_t *nl, int64_t a, int32_t *global);
 float grid_boundary_number_density(const weir_sim *s, int64_t i);
 
 /* boundary.c */
@@ -90,13 +112,13 @@ void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
 
 /* simd.c */
 int simd_available(void);
-float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
+float simd_wsum(const float *x, const float *y, const float *z, const uint16_t *nb, int32_t k0,
                 int32_t k1, int64_t i, const kernel_t *ker, float w0);
 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
-                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                   const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
                    float s[3]);
 void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
-                   const float *vy, const float *vz, const int32_t *nb, int32_t k0, int32_t k1,
+                   const float *vy, const float *vz, const uint16_t *nb, int32_t k0, int32_t k1,
                    int64_t i, const kernel_t *ker, float s[6]);
 
 /* pcisph.c */

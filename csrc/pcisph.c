@@ -72,7 +72,7 @@ double pcisph_delta(const weir_params *prm, const kernel_t *ker)
  * simd.c's simd_wsum, simd_grad_sum and simd_xsph_sum (same arguments), and
  * the fallback. */
 static inline float scalar_wsum(const float *x, const float *y, const float *z,
-                                const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                                const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                                 const kernel_t *ker, float w)
 {
     for (int32_t k = k0; k < k1; k++) {
@@ -84,7 +84,7 @@ static inline float scalar_wsum(const float *x, const float *y, const float *z,
 }
 
 static inline void scalar_grad_sum(const float *x, const float *y, const float *z,
-                                   const float *pr, const int32_t *nb, int32_t k0, int32_t k1,
+                                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
                                    int64_t i, const kernel_t *ker, float s[3])
 {
     s[0] = s[1] = s[2] = 0.0f;
@@ -103,7 +103,7 @@ static inline void scalar_grad_sum(const float *x, const float *y, const float *
 
 static inline void scalar_xsph_sum(const float *x, const float *y, const float *z,
                                    const float *vx, const float *vy, const float *vz,
-                                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                                   const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                                    const kernel_t *ker, float s[6])
 {
     for (int c = 0; c < 6; c++)
@@ -130,9 +130,9 @@ static void external_forces(const weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
     const float *x = p->pos, *y = x + n, *z = y + n;
-    const float *vx = p->vel, *vy = vx + n, *vz = vy + n;
     float *ax = p->acc_ext, *ay = ax + n, *az = ay + n, *ap = p->acc_p;
-    const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
+    const int32_t *off = s->nl.offsets;
+    const uint16_t *nb = s->nl.indices;
     const float c = (float)(s->prm.viscosity / s->prm.time_step * s->prm.mass
                             / s->prm.rest_density);
     const float kappa = (float)s->prm.surface_tension;
@@ -143,21 +143,36 @@ static void external_forces(const weir_sim *s, weir_particles *p)
                                        : 0.0f;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
-#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
-    for (int64_t i = 0; i < n; i++) {
-        float sum[6], sup[3];
-        if (simd)
-            simd_xsph_sum(x, y, z, vx, vy, vz, nb, off[i], off[i + 1], i, &ker, sum);
-        else
-            scalar_xsph_sum(x, y, z, vx, vy, vz, nb, off[i], off[i + 1], i, &ker, sum);
-        walls_support(s, x[i], y[i], z[i], sup);
-        float f = p->pressure[i] * inv_pref;
-        f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
-        ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
-        ay[i] = gy + c * sum[1] - kappa * sum[4] + f * sup[1];
-        az[i] = gz + c * sum[2] - kappa * sum[5] + f * sup[2];
-        p->pressure[i] = 0.0f;
-        ap[i] = ap[n + i] = ap[2 * n + i] = 0.0f;
+    const int64_t hc = s->nl.buf_cap;
+    const grid_t *g = &s->grid;
+#pragma omp parallel num_threads(s->threads)
+    {
+        /* the halo's positions and velocities, rows x, y, z, vx, vy, vz */
+        float *hx = s->nl.buf[omp_get_thread_num()], *hy = hx + hc, *hz = hy + hc;
+        float *hu = hz + hc, *hv = hu + hc, *hw = hv + hc;
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t a = 0; a < g->nact; a++) {
+            halo_copy(&s->nl, a, p->pos, n, 3, hx);
+            halo_copy(&s->nl, a, p->vel, n, 3, hu);
+            const int64_t first = g->act_first[a];
+            for (int64_t i = first; i < g->act_first[a + 1]; i++) {
+                float sum[6], sup[3];
+                if (simd)
+                    simd_xsph_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first,
+                                  &ker, sum);
+                else
+                    scalar_xsph_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first,
+                                    &ker, sum);
+                walls_support(s, x[i], y[i], z[i], sup);
+                float f = p->pressure[i] * inv_pref;
+                f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
+                ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
+                ay[i] = gy + c * sum[1] - kappa * sum[4] + f * sup[1];
+                az[i] = gz + c * sum[2] - kappa * sum[5] + f * sup[2];
+                p->pressure[i] = 0.0f;
+                ap[i] = ap[n + i] = ap[2 * n + i] = 0.0f;
+            }
+        }
     }
 }
 
@@ -181,58 +196,70 @@ typedef struct {
 } density_report;
 
 /* rho*_i from predicted positions (eq. (7) plus the walls), p_i += delta
- * (rho_bar_i - rho0). Sums go per chunk of WEIR_CHUNK particles and are added
- * in chunk order, so the result is the same on every run and for every
- * thread count, while threads take chunks as they come free. */
+ * (rho_bar_i - rho0). Threads take bricks as they come free; the sums go
+ * per brick and are added in brick order, so the result is the same on
+ * every run and for every thread count. */
 static density_report density_pressure(weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
     const float *x = p->pred, *y = x + n, *z = y + n;
-    const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
+    const int32_t *off = s->nl.offsets, *boff = s->bnl.offsets;
+    const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float m = (float)s->prm.mass, rho0 = (float)s->prm.rest_density;
     const float delta = (float)s->delta, inv_rho0 = 1.0f / rho0;
     const int clamp = s->prm.clamp_pressure, corrected = s->prm.corrected_kernel;
-    const int64_t nbd = s->bnd.n;
-    const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
-    const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
+    const int64_t nbd = s->bnd.n, hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
-    const int64_t chunks = (n + WEIR_CHUNK - 1) / WEIR_CHUNK;
+    const grid_t *g = &s->grid;
     double *part = s->chunk_sums;
-#pragma omp parallel for num_threads(s->threads) schedule(dynamic, 1)
-    for (int64_t c = 0; c < chunks; c++) {
-        double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
-        int64_t hi = (c + 1) * WEIR_CHUNK < n ? (c + 1) * WEIR_CHUNK : n;
-        for (int64_t i = c * WEIR_CHUNK; i < hi; i++) {
-            float wb = 0.0f;
-            float w = simd ? simd_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker, ker.w0)
-                           : scalar_wsum(x, y, z, nb, off[i], off[i + 1], i, &ker, ker.w0);
-            for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
-                int32_t j = bnb[k];
-                float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
-                wb += bm[j] * kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
+#pragma omp parallel num_threads(s->threads)
+    {
+        int t = omp_get_thread_num();
+        float *hx = s->nl.buf[t], *hy = hx + hc, *hz = hy + hc;
+        float *bx = s->bnl.buf[t], *by = bx + bc, *bz = by + bc, *bm = bz + bc;
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t a = 0; a < g->nact; a++) {
+            double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
+            halo_copy(&s->nl, a, x, n, 3, hx);
+            if (nbd > 0) {
+                halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
+                halo_copy(&s->bnl, a, s->bnd.mass, nbd, 1, bm);
             }
-            float rho = m * w + wb + walls_density(s, x[i], y[i], z[i]);
-            float err = (rho - rho0) * inv_rho0;
-            float rho_bar = (corrected && rho < rho0) ? rho0 : rho;  /* eq. (10)-(11) */
-            float pr = p->pressure[i] + delta * (rho_bar - rho0);
-            p->pressure[i] = (clamp && pr < 0.0f) ? 0.0f : pr;
-            p->density[i] = rho;
-            sum += err > 0.0f ? err : 0.0f;
-            mx = err > mx ? err : mx;
-            if (boff[i + 1] > boff[i]) {
-                near_sum += fabsf(err);
-                near += 1.0;
+            const int64_t first = g->act_first[a];
+            for (int64_t i = first; i < g->act_first[a + 1]; i++) {
+                float wb = 0.0f;
+                float w = simd ? simd_wsum(hx, hy, hz, nb, off[i], off[i + 1], i - first, &ker,
+                                           ker.w0)
+                               : scalar_wsum(hx, hy, hz, nb, off[i], off[i + 1], i - first,
+                                             &ker, ker.w0);
+                for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
+                    int32_t j = bnb[k];
+                    float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
+                    wb += bm[j] * kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
+                }
+                float rho = m * w + wb + walls_density(s, x[i], y[i], z[i]);
+                float err = (rho - rho0) * inv_rho0;
+                float rho_bar = (corrected && rho < rho0) ? rho0 : rho;  /* eq. (10)-(11) */
+                float pr = p->pressure[i] + delta * (rho_bar - rho0);
+                p->pressure[i] = (clamp && pr < 0.0f) ? 0.0f : pr;
+                p->density[i] = rho;
+                sum += err > 0.0f ? err : 0.0f;
+                mx = err > mx ? err : mx;
+                if (boff[i + 1] > boff[i]) {
+                    near_sum += fabsf(err);
+                    near += 1.0;
+                }
             }
+            part[4 * a] = sum;
+            part[4 * a + 1] = mx;
+            part[4 * a + 2] = near_sum;
+            part[4 * a + 3] = near;
         }
-        part[4 * c] = sum;
-        part[4 * c + 1] = mx;
-        part[4 * c + 2] = near_sum;
-        part[4 * c + 3] = near;
     }
     density_report rep = {0.0, -INFINITY, 0.0, 0};
     double near_sum = 0.0, near = 0.0;
-    for (int64_t c = 0; c < chunks; c++) {
+    for (int64_t c = 0; c < g->nact; c++) {
         rep.avg += part[4 * c];
         rep.max = part[4 * c + 1] > rep.max ? part[4 * c + 1] : rep.max;
         near_sum += part[4 * c + 2];
@@ -252,38 +279,54 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     int64_t n = p->n;
     const float *x = p->pred, *y = x + n, *z = y + n, *pr = p->pressure;
     float *ax = p->acc_p, *ay = ax + n, *az = ay + n;
-    const int32_t *off = s->nl.offsets, *nb = s->nl.indices;
+    const int32_t *off = s->nl.offsets, *boff = s->bnl.offsets;
+    const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float rho0 = (float)s->prm.rest_density;
     const float c = (float)s->prm.mass / (rho0 * rho0), cw = 2.0f / (rho0 * rho0);
-    const int64_t nbd = s->bnd.n;
-    const float *bx = s->bnd.pos, *by = bx + nbd, *bz = by + nbd, *bm = s->bnd.mass;
-    const int32_t *boff = s->bnl.offsets, *bnb = s->bnl.indices;
+    const int64_t nbd = s->bnd.n, hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
-#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
-    for (int64_t i = 0; i < n; i++) {
-        float pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
-        for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
-            int32_t j = bnb[k];
-            float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
-            float r = sqrtf(dx * dx + dy * dy + dz * dz);
-            if (r <= 0.0f)
-                continue;
-            float f = bm[j] * kernel_grad_scale(&ker, r);
-            bsx += f * dx;
-            bsy += f * dy;
-            bsz += f * dz;
+    const grid_t *g = &s->grid;
+#pragma omp parallel num_threads(s->threads)
+    {
+        int t = omp_get_thread_num();
+        float *hx = s->nl.buf[t], *hy = hx + hc, *hz = hy + hc, *hp = hz + hc;
+        float *bx = s->bnl.buf[t], *by = bx + bc, *bz = by + bc, *bm = bz + bc;
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t a = 0; a < g->nact; a++) {
+            halo_copy(&s->nl, a, x, n, 3, hx);
+            halo_copy(&s->nl, a, pr, n, 1, hp);
+            if (nbd > 0) {
+                halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
+                halo_copy(&s->bnl, a, s->bnd.mass, nbd, 1, bm);
+            }
+            const int64_t first = g->act_first[a];
+            for (int64_t i = first; i < g->act_first[a + 1]; i++) {
+                float pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
+                for (int32_t k = boff[i]; k < boff[i + 1]; k++) {
+                    int32_t j = bnb[k];
+                    float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
+                    float r = sqrtf(dx * dx + dy * dy + dz * dz);
+                    if (r <= 0.0f)
+                        continue;
+                    float f = bm[j] * kernel_grad_scale(&ker, r);
+                    bsx += f * dx;
+                    bsy += f * dy;
+                    bsz += f * dz;
+                }
+                float sum[3];
+                if (simd)
+                    simd_grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, sum);
+                else
+                    scalar_grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker,
+                                    sum);
+                float gw[3];
+                walls_gradient(s, x[i], y[i], z[i], gw);
+                ax[i] = -c * sum[0] + cw * pi * (gw[0] - bsx);
+                ay[i] = -c * sum[1] + cw * pi * (gw[1] - bsy);
+                az[i] = -c * sum[2] + cw * pi * (gw[2] - bsz);
+            }
         }
-        float sum[3];
-        if (simd)
-            simd_grad_sum(x, y, z, pr, nb, off[i], off[i + 1], i, &ker, sum);
-        else
-            scalar_grad_sum(x, y, z, pr, nb, off[i], off[i + 1], i, &ker, sum);
-        float g[3];
-        walls_gradient(s, x[i], y[i], z[i], g);
-        ax[i] = -c * sum[0] + cw * pi * (g[0] - bsx);
-        ay[i] = -c * sum[1] + cw * pi * (g[1] - bsy);
-        az[i] = -c * sum[2] + cw * pi * (g[2] - bsz);
     }
 }
 

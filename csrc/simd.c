@@ -7,7 +7,7 @@
  * add in a different order, so the last bits of a sum differ from the
  * scalar path's; within one machine the result is still the same for every
  * thread count. The tail of a list is a masked gather whose idle lanes read
- * particle i itself, so they see r = 0 and add nothing.
+ * nothing and take particle i's own values, so they see r = 0 and add nothing.
  */
 #include <stdlib.h>
 #include <string.h>
@@ -28,8 +28,8 @@ AVX2 static inline float hsum(__m256 v)
 }
 
 /* Lanes k .. k + 7 of a neighbour list ending at k1: which are active (m),
- * their indices (j) and x_i - x_j per axis; idle lanes read particle i
- * itself, so their differences are zero. */
+ * their indices (j, 16-bit in the list) and x_i - x_j per axis; idle lanes
+ * take particle i's own position, so their differences are zero. */
 typedef struct {
     __m256 m;
     __m256i j;
@@ -37,14 +37,14 @@ typedef struct {
 } lanes;
 
 AVX2 static inline lanes load_lanes(const float *x, const float *y, const float *z,
-                                    const int32_t *nb, int32_t k, int32_t k1, __m256 xi,
+                                    const uint16_t *nb, int32_t k, int32_t k1, __m256 xi,
                                     __m256 yi, __m256 zi)
 {
     lanes l;
     __m256i mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(k1 - k),
                                       _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
     l.m = _mm256_castsi256_ps(mask);
-    l.j = _mm256_maskload_epi32(nb + k, mask);
+    l.j = _mm256_cvtepu16_epi32(_mm_loadu_si128((const __m128i *)(nb + k)));  /* 7 past k1 */
     l.dx = xi - _mm256_mask_i32gather_ps(xi, x, l.j, l.m, 4);
     l.dy = yi - _mm256_mask_i32gather_ps(yi, y, l.j, l.m, 4);
     l.dz = zi - _mm256_mask_i32gather_ps(zi, z, l.j, l.m, 4);
@@ -63,7 +63,7 @@ AVX2 static inline __m256 kernel_w8(__m256 r, const kernel_t *ker)
 }
 
 /* w0 + the sum over j in nb[k0, k1) of W(|x_i - x_j|) (eq. (7), fluid part) */
-AVX2 float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb,
+AVX2 float simd_wsum(const float *x, const float *y, const float *z, const uint16_t *nb,
                      int32_t k0, int32_t k1, int64_t i, const kernel_t *ker, float w0)
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
@@ -78,7 +78,7 @@ AVX2 float simd_wsum(const float *x, const float *y, const float *z, const int32
 
 /* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8)) */
 AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
-                        const int32_t *nb, int32_t k0, int32_t k1, int64_t i,
+                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                         const kernel_t *ker, float s[3])
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
@@ -110,7 +110,7 @@ AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const fl
 /* s[0..2] = sum of (v_j - v_i) W_ij (XSPH), s[3..5] = sum of (x_i - x_j) W_ij
  * (surface tension), over j in nb[k0, k1) */
 AVX2 void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
-                        const float *vy, const float *vz, const int32_t *nb, int32_t k0,
+                        const float *vy, const float *vz, const uint16_t *nb, int32_t k0,
                         int32_t k1, int64_t i, const kernel_t *ker, float s[6])
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
@@ -145,21 +145,21 @@ int simd_available(void)
 
 #else
 
-float simd_wsum(const float *x, const float *y, const float *z, const int32_t *nb, int32_t k0,
+float simd_wsum(const float *x, const float *y, const float *z, const uint16_t *nb, int32_t k0,
                 int32_t k1, int64_t i, const kernel_t *ker, float w0)
 {
     return w0;
 }
 
 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
-                   const int32_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                   const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
                    float s[3])
 {
     s[0] = s[1] = s[2] = 0.0f;
 }
 
 void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
-                   const float *vy, const float *vz, const int32_t *nb, int32_t k0, int32_t k1,
+                   const float *vy, const float *vz, const uint16_t *nb, int32_t k0, int32_t k1,
                    int64_t i, const kernel_t *ker, float s[6])
 {
     memset(s, 0, 6 * sizeof(float));

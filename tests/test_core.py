@@ -132,6 +132,17 @@ def test_neighbour_lists_are_the_same_for_every_thread_count(threads, count, box
     assert offsets[-1] > count
 
 
+def test_a_pile_too_dense_for_the_halo_indices_is_refused():
+    """A neighbour is stored as its 16-bit place in the halo of its particle's
+    brick (4^3 cells and the cells around them): more than 65536 particles
+    there, some 300 times the rest density, is refused, naming the place."""
+    pts = np.random.default_rng(3).uniform(0.31, 0.32, (66000, 3))
+    sim = Solver(_params(), pts)
+    with pytest.raises(WeirError, match=r"66000 particles within one cell of the 4\^3 cells "
+                                        r"from \(0\.2, 0\.2, 0\.2\) m.*far too compressed"):
+        sim.step()
+
+
 def test_steps_are_the_same_for_every_thread_count():
     """Chunked sums in chunk order: the state after some steps does not
     depend on the number of threads, bit for bit."""

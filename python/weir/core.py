@@ -157,9 +157,9 @@ class StepStats:
 # Bytes the solver needs per fluid particle: numpy arrays (pos, vel, pred,
 # acc_ext, acc_p: 12 each; density, pressure, id: 4 each) plus C scratch
 # (sort key, permutation: 8; neighbour offsets 4, about 40 neighbours
-# of 4 bytes with head room).
-BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 8 + 4 + 48 * 4
-BYTES_PER_CELL = 8    # z-order rank and start of each cell, plus 4 per thread
+# of 2 bytes with head room; the bricks' halo runs, about 4).
+BYTES_PER_PARTICLE = 5 * 12 + 3 * 4 + 8 + 4 + 48 * 2 + 4
+BYTES_PER_CELL = 9    # z-order rank and start of each cell, brick tables; plus 4 per thread
 
 
 def estimate_bytes(n: int, params: SolverParams) -> int:
