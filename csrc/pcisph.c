@@ -36,9 +36,12 @@
  * Surface tension: Becker & Teschner 2007, a_i = -kappa sum_j (x_i - x_j) W_ij
  * (equal masses).
  *
- * On a CPU with AVX2 the fluid neighbour sums run in simd.c, eight
- * neighbours at a time; scalar_wsum, scalar_grad_sum and scalar_xsph_sum
- * here are the reference and the fallback.
+ * The loops over neighbours go brick by brick (grid.c): a brick's particles
+ * read their neighbours, fluid and boundary, from a copy of its halo, and
+ * index i - first is particle i's own place there. On a CPU with AVX2 the
+ * fluid neighbour sums run in simd.c, eight neighbours at a time;
+ * scalar_wsum, scalar_grad_sum and scalar_xsph_sum here are the reference
+ * and the fallback.
  */
 #include <math.h>
 #include <string.h>
