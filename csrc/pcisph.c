@@ -191,6 +191,16 @@ static void predict(const weir_sim *s, weir_particles *p)
         xp[i] = x[i] + dt * (v[i] + dt * (ae[i] + ap[i]));
 }
 
+/* Active brick a's boundary halo, rows x, y, z, mass, into dst (rows
+ * s->bnl.buf_cap apart); nothing without boundary particles. */
+static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
+{
+    if (s->bnd.n > 0) {
+        halo_copy(&s->bnl, a, s->bnd.pos, s->bnd.n, 3, dst);
+        halo_copy(&s->bnl, a, s->bnd.mass, s->bnd.n, 1, dst + 3 * s->bnl.buf_cap);
+    }
+}
+
 /* Density-error figures of one correction. */
 typedef struct {
     double avg, max;            /* mean compression, maximum signed error */
@@ -211,7 +221,7 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
     const float m = (float)s->prm.mass, rho0 = (float)s->prm.rest_density;
     const float delta = (float)s->delta, inv_rho0 = 1.0f / rho0;
     const int clamp = s->prm.clamp_pressure, corrected = s->prm.corrected_kernel;
-    const int64_t nbd = s->bnd.n, hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
+    const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
     const grid_t *g = &s->grid;
@@ -225,10 +235,7 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
         for (int64_t a = 0; a < g->nact; a++) {
             double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
             halo_copy(&s->nl, a, x, n, 3, hx);
-            if (nbd > 0) {
-                halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
-                halo_copy(&s->bnl, a, s->bnd.mass, nbd, 1, bm);
-            }
+            boundary_halo(s, a, bx);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float wb = 0.0f;
@@ -286,7 +293,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float rho0 = (float)s->prm.rest_density;
     const float c = (float)s->prm.mass / (rho0 * rho0), cw = 2.0f / (rho0 * rho0);
-    const int64_t nbd = s->bnd.n, hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
+    const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
     const grid_t *g = &s->grid;
@@ -299,10 +306,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
         for (int64_t a = 0; a < g->nact; a++) {
             halo_copy(&s->nl, a, x, n, 3, hx);
             halo_copy(&s->nl, a, pr, n, 1, hp);
-            if (nbd > 0) {
-                halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
-                halo_copy(&s->bnl, a, s->bnd.mass, nbd, 1, bm);
-            }
+            boundary_halo(s, a, bx);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
