@@ -320,9 +320,10 @@ static void active_bricks(grid_t *g, int64_t n)
 }
 
 /* The halo runs of every active brick in a source set (cell ranges in
- * start), and each thread's halo copy grown to the largest halo. Returns 1
- * (error set) if a halo is larger than WEIR_HALO_MAX or memory runs out. */
-static int plan_halos(weir_sim *s, nlist_t *nl, const int32_t *start)
+ * start; the boundary particles if boundary), and each thread's halo copy
+ * grown to the largest halo. Returns 1 (error set) if a halo is larger than
+ * WEIR_HALO_MAX or memory runs out. */
+static int plan_halos(weir_sim *s, nlist_t *nl, const int32_t *start, int boundary)
 {
     const grid_t *g = &s->grid;
     const int64_t nact = g->nact;
@@ -342,14 +343,18 @@ static int plan_halos(weir_sim *s, nlist_t *nl, const int32_t *start)
         }
         int64_t c = g->brick_cell[worst];
         double h = 1.0 / g->inv_cell;
-        weir_set_error("%lld particles within one cell of the %d^3 cells from (%.4g, %.4g, "
-                       "%.4g) m, more than %d: the fluid is far too compressed (the "
-                       "simulation blew up, or particles were placed on top of each other); "
-                       "lower time_step or space the particles 2 particle_radius apart",
-                       (long long)big, WEIR_BRICK, g->origin[0] + h * (c % g->dims[0]),
+        weir_set_error("%lld %s particles within one cell of the %d^3 cells from (%.4g, "
+                       "%.4g, %.4g) m, more than %d: %s", (long long)big,
+                       boundary ? "boundary" : "fluid", WEIR_BRICK,
+                       g->origin[0] + h * (c % g->dims[0]),
                        g->origin[1] + h * ((c / g->dims[0]) % g->dims[1]),
                        g->origin[2] + h * (c / ((int64_t)g->dims[0] * g->dims[1])),
-                       WEIR_HALO_MAX);
+                       WEIR_HALO_MAX,
+                       boundary ? "the obstacles there are sampled far too finely; raise "
+                                  "boundary_spacing"
+                                : "the fluid is far too compressed (the simulation blew up, "
+                                  "or particles were placed on top of each other); lower "
+                                  "time_step or space the particles 2 particle_radius apart");
         return 1;
     }
     nl->run_at[0] = 0;
@@ -738,11 +743,11 @@ static int build_list(weir_sim *s, const weir_particles *p, nlist_t *nl, const i
 int grid_neighbors(weir_sim *s, const weir_particles *p)
 {
     active_bricks(&s->grid, p->n);
-    if (plan_halos(s, &s->nl, s->grid.start)
+    if (plan_halos(s, &s->nl, s->grid.start, 0)
         || build_list(s, p, &s->nl, s->grid.start, p->pos, p->n, 1))
         return 1;
     if (s->bnd.n > 0)
-        return plan_halos(s, &s->bnl, s->bstart)
+        return plan_halos(s, &s->bnl, s->bstart, 1)
                || build_list(s, p, &s->bnl, s->bstart, s->bnd.pos, s->bnd.n, 0);
     return 0;
 }

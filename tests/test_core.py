@@ -138,8 +138,15 @@ def test_a_pile_too_dense_for_the_halo_indices_is_refused():
     there, some 300 times the rest density, is refused, naming the place."""
     pts = np.random.default_rng(3).uniform(0.31, 0.32, (66000, 3))
     sim = Solver(_params(), pts)
-    with pytest.raises(WeirError, match=r"66000 particles within one cell of the 4\^3 cells "
-                                        r"from \(0\.2, 0\.2, 0\.2\) m.*far too compressed"):
+    with pytest.raises(WeirError, match=r"66000 fluid particles within one cell of the 4\^3 "
+                                        r"cells from \(0\.2, 0\.2, 0\.2\) m.*far too compressed"):
+        sim.step()
+    # the same pile as boundary particles next to a little fluid: an obstacle
+    # sampled far too finely (the baseline's masses need no number density)
+    fluid = np.random.default_rng(4).uniform(0.3, 0.33, (50, 3))
+    sim = Solver(_params(method="ihmsen"), fluid, boundary=(pts, np.tile([0, 0, 1.0], (66000, 1))))
+    with pytest.raises(WeirError, match=r"66000 boundary particles within one cell.*"
+                                        r"raise boundary_spacing"):
         sim.step()
 
 
