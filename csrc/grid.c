@@ -64,6 +64,14 @@ static inline int64_t cell_linear(const grid_t *g, int32_t ix, int32_t iy, int32
     return ix + (int64_t)g->dims[0] * (iy + (int64_t)g->dims[1] * iz);
 }
 
+/* The cell coordinates of linear cell index c. */
+static inline void cell_xyz(const grid_t *g, int64_t c, int32_t xyz[3])
+{
+    xyz[0] = (int32_t)(c % g->dims[0]);
+    xyz[1] = (int32_t)((c / g->dims[0]) % g->dims[1]);
+    xyz[2] = (int32_t)(c / ((int64_t)g->dims[0] * g->dims[1]));
+}
+
 int grid_init(weir_sim *s)
 {
     grid_t *g = &s->grid;
@@ -96,9 +104,9 @@ int grid_init(weir_sim *s)
         return 1;
     }
     for (int64_t c = 0; c < g->ncells; c++) {
-        int64_t ix = c % g->dims[0], iy = (c / g->dims[0]) % g->dims[1];
-        int64_t iz = c / ((int64_t)g->dims[0] * g->dims[1]);
-        cc[c].code = spread3(ix) | spread3(iy) << 1 | spread3(iz) << 2;
+        int32_t i[3];
+        cell_xyz(g, c, i);
+        cc[c].code = spread3(i[0]) | spread3(i[1]) << 1 | spread3(i[2]) << 2;
         cc[c].cell = c;
     }
     qsort(cc, g->ncells, sizeof(cell_code), cmp_code);
@@ -110,10 +118,10 @@ int grid_init(weir_sim *s)
     for (int64_t r = 0; r < g->ncells; r++)
         g->nbricks += r == 0 || cc[r].code >> shift != cc[r - 1].code >> shift;
     g->brick_rank = malloc(sizeof(int32_t) * (g->nbricks + 1));
-    g->brick_cell = malloc(sizeof(int32_t) * g->nbricks);
+    g->brick_lo = malloc(sizeof(int32_t) * 3 * g->nbricks);
     g->act = malloc(sizeof(int32_t) * g->nbricks);
     g->act_first = malloc(sizeof(int32_t) * (g->nbricks + 1));
-    if (!g->brick_rank || !g->brick_cell || !g->act || !g->act_first) {
+    if (!g->brick_rank || !g->brick_lo || !g->act || !g->act_first) {
         free(cc);
         weir_set_error("out of memory for a grid of %lld cells", (long long)g->ncells);
         return 1;
@@ -121,11 +129,11 @@ int grid_init(weir_sim *s)
     for (int64_t r = 0, b = 0; r < g->ncells; r++) {
         if (r > 0 && cc[r].code >> shift == cc[r - 1].code >> shift)
             continue;
-        int64_t c = cc[r].cell, lo = ~(int64_t)(WEIR_BRICK - 1);
-        int64_t ix = c % g->dims[0], iy = (c / g->dims[0]) % g->dims[1];
-        int64_t iz = c / ((int64_t)g->dims[0] * g->dims[1]);
-        g->brick_rank[b] = (int32_t)r;
-        g->brick_cell[b++] = (int32_t)cell_linear(g, ix & lo, iy & lo, iz & lo);
+        int32_t *lo = g->brick_lo + 3 * b;
+        cell_xyz(g, cc[r].cell, lo);
+        for (int k = 0; k < 3; k++)
+            lo[k] &= ~(WEIR_BRICK - 1);
+        g->brick_rank[b++] = (int32_t)r;
     }
     g->brick_rank[g->nbricks] = (int32_t)g->ncells;
     free(cc);
@@ -140,7 +148,7 @@ void grid_free(grid_t *g)
     free(g->key);
     free(g->perm);
     free(g->brick_rank);
-    free(g->brick_cell);
+    free(g->brick_lo);
     free(g->act);
     free(g->act_first);
 }
@@ -255,9 +263,7 @@ static inline int32_t cell_rank(const grid_t *g, int32_t ix, int32_t iy, int32_t
 static int64_t halo_layout(const grid_t *g, const int32_t *start, int64_t b, int32_t *hoff,
                            int32_t *lo, int32_t *len, int32_t *nruns)
 {
-    const int64_t c = g->brick_cell[b];
-    const int32_t bx = (int32_t)(c % g->dims[0]), by = (int32_t)((c / g->dims[0]) % g->dims[1]);
-    const int32_t bz = (int32_t)(c / ((int64_t)g->dims[0] * g->dims[1]));
+    const int32_t *bl = g->brick_lo + 3 * b;
     const int32_t own0 = start[g->brick_rank[b]], own1 = start[g->brick_rank[b + 1]];
     int64_t size = own1 - own0;
     int32_t nr = 0, end = own1;
@@ -271,7 +277,7 @@ static int64_t halo_layout(const grid_t *g, const int32_t *start, int64_t b, int
     for (int lz = 0; lz < HALO; lz++)
         for (int ly = 0; ly < HALO; ly++)
             for (int lx = 0; lx < HALO; lx++) {
-                int32_t ix = bx - 1 + lx, iy = by - 1 + ly, iz = bz - 1 + lz;
+                int32_t ix = bl[0] - 1 + lx, iy = bl[1] - 1 + ly, iz = bl[2] - 1 + lz;
                 if (ix < 0 || iy < 0 || iz < 0 || ix >= g->dims[0] || iy >= g->dims[1]
                     || iz >= g->dims[2])
                     continue;
@@ -341,14 +347,13 @@ static int plan_halos(weir_sim *s, nlist_t *nl, const int32_t *start, int bounda
             if (halo_layout(g, start, g->act[a], NULL, NULL, NULL, &nr) == big)
                 worst = g->act[a];
         }
-        int64_t c = g->brick_cell[worst];
+        const int32_t *bl = g->brick_lo + 3 * worst;
         double h = 1.0 / g->inv_cell;
         weir_set_error("%lld %s particles within one cell of the %d^3 cells from (%.4g, "
                        "%.4g, %.4g) m, more than %d: %s", (long long)big,
                        boundary ? "boundary" : "fluid", WEIR_BRICK,
-                       g->origin[0] + h * (c % g->dims[0]),
-                       g->origin[1] + h * ((c / g->dims[0]) % g->dims[1]),
-                       g->origin[2] + h * (c / ((int64_t)g->dims[0] * g->dims[1])),
+                       g->origin[0] + h * bl[0], g->origin[1] + h * bl[1],
+                       g->origin[2] + h * bl[2],
                        WEIR_HALO_MAX,
                        boundary ? "the obstacles there are sampled far too finely; raise "
                                   "boundary_spacing"
@@ -419,11 +424,11 @@ void halo_index(const nlist_t *nl, int64_t a, int32_t *global)
 }
 
 /* Gather into c the particles of src (sorted by cell, cell ranges in start)
- * in the 3 x 3 x 3 cells around cell (cx, cy, cz) of the brick whose halo
- * starts at cell (bx, by, bz) - 1 and whose cells' halo indices are hoff, in
- * z, y, x order of the cells: the candidates shared by all the particles of
- * that cell, with their halo indices. Returns their number, or -1 if the
- * buffer could not grow. */
+ * in the 3 x 3 x 3 cells around cell (cx, cy, cz), in z, y, x order of the
+ * cells: the candidates shared by all the particles of that cell, with
+ * their places in the halo of the brick whose lowest cell is bc (the halo
+ * starts one cell lower; hoff: its cells' first places). Returns their
+ * number, or -1 if the buffer could not grow. */
 static int64_t gather_cells(const grid_t *g, const int32_t *start, const float *sx,
                             const float *sy, const float *sz, int32_t cx, int32_t cy,
                             int32_t cz, const int32_t *bc, const int32_t *hoff, cand_t *c)
@@ -568,13 +573,11 @@ static int fill_pass(weir_sim *s, const weir_particles *p, nlist_t *nl, const in
         int64_t lo = n * t / T, hi = n * (t + 1) / T;
         int64_t pos = nl->base[t], end = nl->base[t] + nl->room[t];
         int64_t a = lo < hi ? brick_of(g, lo) : 0;
-        int32_t hoff[HALO * HALO * HALO], bc[3], nr;
+        int32_t hoff[HALO * HALO * HALO], nr;
         int over = 0;
         for (int64_t i = lo; i < hi && !oom; a++) {
-            const int64_t b = g->act[a], cell = g->brick_cell[b];
-            bc[0] = (int32_t)(cell % g->dims[0]);
-            bc[1] = (int32_t)((cell / g->dims[0]) % g->dims[1]);
-            bc[2] = (int32_t)(cell / ((int64_t)g->dims[0] * g->dims[1]));
+            const int64_t b = g->act[a];
+            const int32_t *bc = g->brick_lo + 3 * b;
             halo_layout(g, start, b, hoff, NULL, NULL, &nr);
             const int64_t first = g->act_first[a], last = g->act_first[a + 1];
             while (i < hi && i < last) {

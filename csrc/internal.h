@@ -24,7 +24,7 @@ typedef struct {
     int32_t *perm;              /* (capacity) sorted slot -> old index */
     int64_t nbricks;            /* aligned blocks of WEIR_BRICK^3 cells: z-order ranks in a row */
     int32_t *brick_rank;        /* (nbricks + 1) first cell rank of each brick */
-    int32_t *brick_cell;        /* (nbricks) linear index of its lowest cell */
+    int32_t *brick_lo;          /* (3 nbricks) cell coordinates of each brick's lowest cell */
     int64_t nact;               /* bricks holding fluid this step */
     int32_t *act;               /* (nbricks) their brick numbers, in z-order */
     int32_t *act_first;         /* (nbricks + 1) the first fluid particle of each, then n */
