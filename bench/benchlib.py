@@ -146,10 +146,6 @@ def load_note():
     return f"load {la:.2f}, {idle:.0f} % idle"
 
 
-if __name__ == "__main__":
-    _worker(json.loads(sys.argv[1]))
-
-
 def arguments(doc: str, **steps) -> argparse.ArgumentParser:
     """A parser with the script's docstring and --out (results folder); a
     ``warm=`` or ``steps=`` default adds --warm / --steps (steps per run)."""
@@ -166,3 +162,7 @@ def save_figure(fig, path) -> None:
     """Lay out and write a matplotlib figure as a PNG."""
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    _worker(json.loads(sys.argv[1]))
