@@ -22,6 +22,12 @@ const char *weir_last_error(void)
     return last_error;
 }
 
+const char *weir_method_name(int32_t method)
+{
+    const boundary_model *m = boundary_model_of(method);
+    return m ? m->name : NULL;
+}
+
 static int check_params(const weir_params *p)
 {
     if (!(p->particle_radius > 0.0)) {
@@ -33,12 +39,9 @@ static int check_params(const weir_params *p)
                        p->time_step, p->rest_density, p->mass);
         return 1;
     }
-    if (p->method != 0 && p->method != 1) {
-        weir_set_error("method must be 0 (nie) or 1 (ihmsen), got %d", p->method);
-        return 1;
-    }
-    if (!(p->boundary_spacing > 0.0)) {
-        weir_set_error("boundary_spacing must be > 0 (got %g)", p->boundary_spacing);
+    if (!boundary_model_of(p->method)) {
+        weir_set_error("method must be 0 .. %d (a weir_method), got %d", WEIR_METHOD_COUNT - 1,
+                       p->method);
         return 1;
     }
     if (!(p->surface_tension >= 0.0) || !(p->friction >= 0.0 && p->friction <= 1.0)) {
@@ -104,6 +107,7 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
         return NULL;
     }
     s->prm = *params;
+    s->model = boundary_model_of(params->method);
     s->capacity = capacity;
     s->ker = kernel_make(4.0 * params->particle_radius);
     s->threads = params->threads > 0 ? params->threads : omp_get_max_threads();

@@ -1,40 +1,36 @@
-/* boundary.c: solids of any shape as one layer of boundary particles.
+/* boundary.c: solids of any shape as one layer of boundary particles, and
+ * the table of boundary models behind one interface (internal.h).
  *
- * The paper's method (method 0, sections 4.1-4.2): each boundary particle
- * b_i gets the number density rho_n(b_i) = sum_j W(x_bi - x_bj) over its
- * boundary neighbours, itself included (eq. (5)), and the weighted mass
- * m_w(b_i) = rho0 / rho_n(b_i) (eq. (6)): densely sampled regions get light
- * particles, sparse regions heavy ones. The masses enter the fluid density
- * (eq. (7)) and the boundary force (eq. (9)) in pcisph.c. Static solids:
- * computed once, when the boundary is set.
+ * Every model shares the sums of pcisph.c: boundary particle k adds
+ * m_k W(x*_i - x_k) to the fluid density (Nie et al. eq. (7)) and acts in
+ * the pressure force as fluid at p_i (eq. (9)). A model decides the masses
+ * m_k (set-up, or where solids move) and may correct positions and
+ * velocities after the prediction and after the integration (direct
+ * forcing). The step picks the model once, never inside a loop.
  *
- * The baseline (method 1), Ihmsen, Akinci, Gissler, Teschner 2010, as the
- * paper describes it (sections 2 and 5.2): boundary particles are frozen
- * fluid particles, all of one mass (no weighting), in the density and the
- * pressure force alike; non-penetration comes from direct forcing inside
- * the correction loop. Where the description leaves it open we chose:
- * the mass is m (s_b / d)^2 for a sampling of nominal spacing s_b, i.e. the
- * mass per area of a frozen fluid layer at the fluid spacing d (with the
- * plain fluid mass, a sampling at s_b = 0.75 d reads 12 % too dense next to
- * the wall and the baseline blew up on the CBD scene);
- * a fluid particle whose distance to the nearest boundary particle, along
- * that particle's normal, is below r (its own radius) is moved back out to r
- * along the normal; its velocity loses the component into the solid and the
- * share `friction` of its tangential part. This runs on the predicted
- * positions after each prediction and on the final state after integration.
- * Boundary particles with a zero normal take no part in it (the caller marks
- * so the faces that rest against the container, which fluid cannot reach).
+ *   boundary_nie.c     the paper's weighted masses, eqs. (5)-(6)
+ *   boundary_ihmsen.c  the baseline: frozen fluid particles and direct
+ *                      forcing (Ihmsen, Akinci, Gissler, Teschner 2010)
  */
-#include <math.h>
-#include <stdlib.h>
 #include <string.h>
-#include <omp.h>
 
 #include "internal.h"
 
+/* In the order of weir_method (weir.h). */
+static const boundary_model *const models[WEIR_METHOD_COUNT] = {
+    [WEIR_METHOD_NIE] = &boundary_nie,
+    [WEIR_METHOD_IHMSEN] = &boundary_ihmsen,
+};
+
+const boundary_model *boundary_model_of(int32_t method)
+{
+    return method >= 0 && method < WEIR_METHOD_COUNT ? models[method] : NULL;
+}
+
 int boundary_set(weir_sim *s, weir_boundary *b)
 {
-    if (b->n < 0 || b->n > INT32_MAX - 1 || (b->n > 0 && (!b->pos || !b->normal || !b->mass))) {
+    if (b->n < 0 || b->n > INT32_MAX - 1
+        || (b->n > 0 && (!b->pos || !b->normal || !b->spacing || !b->mass))) {
         weir_set_error("boundary: %lld particles or NULL arrays", (long long)b->n);
         return 1;
     }
@@ -47,84 +43,14 @@ int boundary_set(weir_sim *s, weir_boundary *b)
             memset(s->bnl.offsets, 0, sizeof(int32_t) * (s->capacity + 1));
         return 0;
     }
+    for (int64_t i = 0; i < b->n; i++)
+        if (!(b->spacing[i] > 0.0f)) {
+            weir_set_error("boundary: particle %lld has spacing %g, must be > 0", (long long)i,
+                           (double)b->spacing[i]);
+            return 1;
+        }
     if (grid_sort_boundary(s, &s->bnd))
         return 1;
-    const double ratio = s->prm.boundary_spacing / (2.0 * s->prm.particle_radius);
-    const float rho0 = (float)s->prm.rest_density, m = (float)(s->prm.mass * ratio * ratio);
-    float *mass = s->bnd.mass;
-    if (s->prm.method == 1) {
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-        for (int64_t i = 0; i < b->n; i++)
-            mass[i] = m;
-    } else {
-#pragma omp parallel for num_threads(s->threads) schedule(static)
-        for (int64_t i = 0; i < b->n; i++)
-            mass[i] = rho0 / grid_boundary_number_density(s, i);  /* eq. (5), (6) */
-    }
+    s->model->masses(s);
     return 0;
-}
-
-/* Direct forcing of fluid particle i (x, v: (3, n); v may be NULL) by the
- * nearest of its m boundary neighbours nb, places in the halo copies bx
- * and bn (rows hc apart): pushed out to r along that particle's normal,
- * its inward normal velocity removed and its tangential one scaled by keep. */
-static void correct_one(float *x, float *v, int64_t n, int64_t i, const float *bx,
-                        const float *bn, int64_t hc, const uint16_t *nb, int32_t m, float r,
-                        float keep)
-{
-    float best = INFINITY;
-    int32_t kb = -1;
-    for (int32_t k = 0; k < m; k++) {
-        int32_t j = nb[k];
-        float nn = bn[j] * bn[j] + bn[hc + j] * bn[hc + j] + bn[2 * hc + j] * bn[2 * hc + j];
-        float dx = x[i] - bx[j], dy = x[n + i] - bx[hc + j], dz = x[2 * n + i] - bx[2 * hc + j];
-        float d2 = dx * dx + dy * dy + dz * dz;
-        if (nn > 0.5f && d2 < best) {
-            best = d2;
-            kb = j;
-        }
-    }
-    if (kb < 0)
-        return;
-    float nrm[3] = {bn[kb], bn[hc + kb], bn[2 * hc + kb]};
-    float dist = 0.0f;
-    for (int c = 0; c < 3; c++)
-        dist += (x[c * n + i] - bx[c * hc + kb]) * nrm[c];
-    if (dist >= r)
-        return;
-    for (int c = 0; c < 3; c++)
-        x[c * n + i] += (r - dist) * nrm[c];
-    if (!v)
-        return;
-    float vn = v[i] * nrm[0] + v[n + i] * nrm[1] + v[2 * n + i] * nrm[2];
-    float vin = vn < 0.0f ? vn : 0.0f;
-    for (int c = 0; c < 3; c++) {
-        float tangential = v[c * n + i] - vn * nrm[c];
-        v[c * n + i] = keep * tangential + (vn - vin) * nrm[c];
-    }
-}
-
-/* Ihmsen 2010 direct forcing (see the header): positions x (3, n), and
- * velocities v (3, n) unless NULL, brick by brick. */
-void ihmsen_correct(const weir_sim *s, const weir_particles *p, float *x, float *v)
-{
-    const int64_t n = p->n, nbd = s->bnd.n, hc = s->bnl.buf_cap;
-    const int32_t *off = s->bnl.offsets;
-    const uint16_t *idx = s->bnl.indices;
-    const float r = (float)s->prm.particle_radius, keep = 1.0f - (float)s->prm.friction;
-    const grid_t *g = &s->grid;
-#pragma omp parallel num_threads(s->threads)
-    {
-        /* the halo's boundary positions and normals, rows x, y, z, nx, ny, nz */
-        float *bx = s->bnl.buf[omp_get_thread_num()], *bn = bx + 3 * hc;
-#pragma omp for schedule(dynamic, 1)
-        for (int64_t a = 0; a < g->nact; a++) {
-            if (off[g->act_first[a]] == off[g->act_first[a + 1]])
-                continue;
-            halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
-            halo_copy(&s->bnl, a, s->bnd.normal, nbd, 3, bn);
-            for (int64_t i = g->act_first[a]; i < g->act_first[a + 1]; i++)
-                correct_one(x, v, n, i, bx, bn, hc, idx + off[i], off[i + 1] - off[i], r, keep);
-        }
-    }
 }

@@ -356,7 +356,7 @@ static int plan_halos(weir_sim *s, nlist_t *nl, const int32_t *start, int bounda
                        g->origin[2] + h * bl[2],
                        WEIR_HALO_MAX,
                        boundary ? "the obstacles there are sampled far too finely; raise "
-                                  "boundary_spacing"
+                                  "their [[obstacle]] spacing"
                                 : "the fluid is far too compressed (the simulation blew up, "
                                   "or particles were placed on top of each other); lower "
                                   "time_step or space the particles 2 particle_radius apart");
@@ -508,13 +508,13 @@ static inline int64_t select_near(const cand_t *c, int64_t m, float xi, float yi
     return count;
 }
 
-/* Sum of W(|x - x_j|) over the particles j != skip of src within h. */
-static float scan_wsum(const grid_t *g, const int32_t *start, const float *sx, const float *sy,
-                       const float *sz, float xi, float yi, float zi, int64_t skip, float h2,
-                       const kernel_t *ker)
+/* The source particles (sorted by cell, ranges in start) in the 27 cells
+ * around point x: up to 27 ranges [lo[k], hi[k]); returns their number. */
+int grid_cell_ranges(const grid_t *g, const int32_t *start, const float x[3], int32_t lo[27],
+                     int32_t hi[27])
 {
-    int32_t cx = cell_coord(g, xi, 0), cy = cell_coord(g, yi, 1), cz = cell_coord(g, zi, 2);
-    float w = 0.0f;
+    int32_t cx = cell_coord(g, x[0], 0), cy = cell_coord(g, x[1], 1), cz = cell_coord(g, x[2], 2);
+    int m = 0;
     for (int32_t iz = cz - 1; iz <= cz + 1; iz++)
         for (int32_t iy = cy - 1; iy <= cy + 1; iy++)
             for (int32_t ix = cx - 1; ix <= cx + 1; ix++) {
@@ -522,14 +522,12 @@ static float scan_wsum(const grid_t *g, const int32_t *start, const float *sx, c
                     || iz >= g->dims[2])
                     continue;
                 int32_t r = cell_rank(g, ix, iy, iz);
-                for (int32_t j = start[r]; j < start[r + 1]; j++) {
-                    float dx = xi - sx[j], dy = yi - sy[j], dz = zi - sz[j];
-                    float d2 = dx * dx + dy * dy + dz * dz;
-                    if (d2 < h2 && j != skip)
-                        w += kernel_w(ker, sqrtf(d2));
+                if (start[r + 1] > start[r]) {
+                    lo[m] = start[r];
+                    hi[m++] = start[r + 1];
                 }
             }
-    return w;
+    return m;
 }
 
 /* The active brick holding fluid particle i. */
@@ -755,8 +753,8 @@ int grid_neighbors(weir_sim *s, const weir_particles *p)
     return 0;
 }
 
-/* Sort the boundary particles by z-order once (positions and normals, in
- * place) and record each cell's range in s->bstart. */
+/* Sort the boundary particles by z-order once (positions, normals and
+ * spacings, in place) and record each cell's range in s->bstart. */
 int grid_sort_boundary(weir_sim *s, weir_boundary *b)
 {
     grid_t *g = &s->grid;
@@ -778,18 +776,9 @@ int grid_sort_boundary(weir_sim *s, weir_boundary *b)
         permute_f(perm, b->pos + k * n, tmp, n, s->threads);
         permute_f(perm, b->normal + k * n, tmp, n, s->threads);
     }
+    permute_f(perm, b->spacing, tmp, n, s->threads);
     free(key);
     free(perm);
     free(tmp);
     return 0;
-}
-
-/* Sum of W over the boundary particles within h of boundary particle i,
- * itself included: the number density of eq. (5). Set-up work, not per step. */
-float grid_boundary_number_density(const weir_sim *s, int64_t i)
-{
-    const float *b = s->bnd.pos;
-    int64_t n = s->bnd.n;
-    return s->ker.w0 + scan_wsum(&s->grid, s->bstart, b, b + n, b + 2 * n, b[i], b[n + i],
-                                 b[2 * n + i], i, s->ker.h2, &s->ker);
 }

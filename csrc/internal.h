@@ -59,8 +59,18 @@ typedef struct {
 #define WEIR_FLY_NEIGHBORS 5    /* fewer fluid neighbours: isolated */
 #define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
 
+/* A boundary model (boundary.c): the masses of the z-sorted boundary
+ * particles, and an optional direct forcing of positions x and velocities
+ * v (NULL: positions only), both (3, n). */
+typedef struct {
+    const char *name;
+    void (*masses)(weir_sim *s);
+    void (*correct)(const weir_sim *s, const weir_particles *p, float *x, float *v);
+} boundary_model;
+
 struct weir_sim {
     weir_params prm;
+    const boundary_model *model;
     kernel_t ker;
     int64_t capacity;
     int threads;
@@ -98,11 +108,13 @@ int grid_sort_boundary(weir_sim *s, weir_boundary *b);
 void halo_copy(const nlist_t *nl, int64_t a, const float *src, int64_t stride, int rows,
                float *dst);
 void halo_index(const nlist_t *nl, int64_t a, int32_t *global);
-float grid_boundary_number_density(const weir_sim *s, int64_t i);
+int grid_cell_ranges(const grid_t *g, const int32_t *start, const float x[3], int32_t lo[27],
+                     int32_t hi[27]);
 
-/* boundary.c */
+/* boundary.c, boundary_nie.c, boundary_ihmsen.c */
+extern const boundary_model boundary_nie, boundary_ihmsen;
+const boundary_model *boundary_model_of(int32_t method);
 int boundary_set(weir_sim *s, weir_boundary *b);
-void ihmsen_correct(const weir_sim *s, const weir_particles *p, float *x, float *v);
 
 /* walls.c */
 void walls_init(weir_sim *s);

@@ -405,13 +405,15 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     double t2 = omp_get_wtime();
     external_forces(s, p);
     double t3 = omp_get_wtime();
-    const int direct_forcing = s->prm.method == 1 && s->bnd.n > 0;
+    /* the model's direct forcing, if it has one, chosen once per step */
+    void (*correct)(const weir_sim *, const weir_particles *, float *, float *) =
+        s->bnd.n > 0 ? s->model->correct : NULL;
     int it = 0;
     density_report rep = {0.0, 0.0, 0.0, 0};
     while (it < s->prm.max_iterations) {
         predict(s, p);
-        if (direct_forcing)
-            ihmsen_correct(s, p, p->pred, NULL);
+        if (correct)
+            correct(s, p, p->pred, NULL);
         rep = density_pressure(s, p);
         pressure_accel(s, p);
         it++;
@@ -420,8 +422,8 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     }
     double t4 = omp_get_wtime();
     integrate(s, p, st);
-    if (direct_forcing)
-        ihmsen_correct(s, p, p->pos, p->vel);
+    if (correct)
+        correct(s, p, p->pos, p->vel);
     double t5 = omp_get_wtime();
     double vmax = st->max_speed;
     st->iterations = it;

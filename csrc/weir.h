@@ -19,6 +19,13 @@
 /* cdef-begin */
 typedef struct weir_sim weir_sim;
 
+/* Boundary models for solids (boundary_*.c); weir_method_name() names them. */
+typedef enum {
+    WEIR_METHOD_NIE = 0,      /* the paper's weighted boundary particles, eqs. (5)-(9) */
+    WEIR_METHOD_IHMSEN = 1,   /* the baseline: Ihmsen et al. 2010, direct forcing */
+    WEIR_METHOD_COUNT
+} weir_method;
+
 typedef struct {
     double particle_radius;   /* r [m]; rest spacing 2r, support radius h = 4r */
     double rest_density;      /* rho0 [kg/m^3] */
@@ -33,17 +40,17 @@ typedef struct {
     int32_t threads;          /* 0: all cores */
     double box_min[3];        /* container interior [m] */
     double box_max[3];
-    int32_t method;           /* boundary solids: 0 the paper's (eq. (5)-(9)), 1 Ihmsen 2010 */
+    int32_t method;           /* a weir_method: the boundary model of solids */
     int32_t corrected_kernel; /* 1: the paper's corrected kernel, eq. (10)-(11) */
     double surface_tension;   /* Becker & Teschner 2007 kappa [1/s^2 per m^3 of neighbours] */
     double friction;          /* Ihmsen baseline: share of tangential velocity removed */
-    double boundary_spacing;  /* nominal spacing of the boundary sampling [m] */
 } weir_params;
 
 typedef struct {
     int64_t n;
     float *pos;               /* (3, n) boundary particles on the solid surfaces [m] */
     float *normal;            /* (3, n) unit normals pointing out of the solid */
+    float *spacing;           /* (n) nominal spacing of each particle's sampling [m] */
     float *mass;              /* (n) out: eq. (6) weighted mass, or the baseline's */
 } weir_boundary;
 
@@ -79,6 +86,7 @@ typedef struct {
 } weir_stats;
 
 const char *weir_last_error(void);
+const char *weir_method_name(int32_t method);
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity);
 void weir_sim_free(weir_sim *sim);
 double weir_sim_delta(const weir_sim *sim);

@@ -146,7 +146,7 @@ def test_a_pile_too_dense_for_the_halo_indices_is_refused():
     fluid = np.random.default_rng(4).uniform(0.3, 0.33, (50, 3))
     sim = Solver(_params(method="ihmsen"), fluid, boundary=(pts, np.tile([0, 0, 1.0], (66000, 1))))
     with pytest.raises(WeirError, match=r"66000 boundary particles within one cell.*"
-                                        r"raise boundary_spacing"):
+                                        r"raise their \[\[obstacle\]\] spacing"):
         sim.step()
 
 

@@ -3,6 +3,8 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+from . import methods
+
 #: Blender 4.5+ warns about a "//" path unless the property says it supports one.
 _RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
              if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
@@ -14,11 +16,7 @@ ROLES = [
     ("FLUID", "Fluid", "A closed mesh filled with liquid at rest"),
     ("OBSTACLE", "Obstacle", "A static solid of any shape"),
 ]
-METHODS = [
-    ("nie", "Paper (Nie et al.)", "Weighted boundary particles and a boundary force in the "
-     "pressure loop"),
-    ("ihmsen", "Baseline (Ihmsen et al.)", "The paper's baseline: direct forcing at solids"),
-]
+METHODS = [(m.name, m.label, m.description) for m in methods.METHODS]
 
 
 def _role_changed(settings: "WeirSettings", context: bpy.types.Context) -> None:
@@ -45,7 +43,7 @@ class WeirSettings(bpy.types.PropertyGroup):
                              description="Constant solver time step in seconds")
     frame_start: IntProperty(name="Start", default=1, description="First baked frame")
     frame_end: IntProperty(name="End", default=50, description="Last baked frame")
-    method: EnumProperty(name="Method", items=METHODS, default="nie")
+    method: EnumProperty(name="Method", items=METHODS, default=methods.NAMES[0])
     material_preset: StringProperty(name="Material", default="",
                                     description="The last preset applied")
     rest_density: FloatProperty(name="Rest Density", default=1000.0, min=1.0,

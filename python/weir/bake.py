@@ -27,7 +27,7 @@ from typing import Any, Iterator, TextIO
 
 import numpy as np
 
-from . import __version__, state
+from . import __version__, solids, state
 from .errors import SimulationError, WeirError
 from .export import (FRAME_NAME, MANIFEST_NAME, MESH_DIR, VDB_DIR, ExportSettings,
                      check_export, export_arrays, mesh_name, read_manifest, vdb_name,
@@ -258,40 +258,12 @@ def _new_solver(core, scene: Scene, inside=None):
 
 def _solver(core, scene: Scene, positions, velocities, ids=None):
     """A solver of the scene's parameters and obstacles for these particles."""
-    boundary = _boundary(scene) if scene.obstacles else None
+    boundary = solids.boundary(scene) if scene.obstacles else None
     try:
         return core.Solver(scene.solver_params(), positions, velocities, ids=ids,
                            boundary=boundary)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
-
-
-def _boundary(scene: Scene):
-    """Boundary particles of the scene's obstacles (cached per mesh and
-    spacing), without those farther than one support radius outside the
-    container. Those facing a container wall across a gap narrower than a
-    particle (2r), like the bottom of a solid standing on the floor, keep
-    their place in the density and the pressure force but get a zero normal,
-    which takes them out of the baseline's direct forcing: their normals
-    point into the floor, and projecting fluid along them blew the CBD scene
-    up (dropping them instead opened a slot under the letters' edges)."""
-    import numpy as np
-
-    from .boundary import boundary_particles
-
-    points, normals = boundary_particles(scene.obstacles, _scene_dir(scene),
-                                         scene.boundary_spacing(None))
-    r = scene.simulation.particle_radius
-    lo, hi = np.asarray(scene.container.min), np.asarray(scene.container.max)
-    keep = np.all((points >= lo - 4 * r) & (points <= hi + 4 * r), axis=1)
-    against_min = (points - lo < 2 * r) & (normals < -0.5)
-    against_max = (hi - points < 2 * r) & (normals > 0.5)
-    normals = np.where(np.any(against_min | against_max, axis=1)[:, None], 0.0, normals)
-    return points[keep], normals[keep]
-
-
-def _scene_dir(scene: Scene) -> Path:
-    return scene.path.resolve().parent if scene.path else Path.cwd()
 
 
 def _inside_test(scene: Scene):
@@ -300,7 +272,7 @@ def _inside_test(scene: Scene):
         return None
     from .boundary import Inside, load_mesh
 
-    return Inside([load_mesh(o, _scene_dir(scene)) for o in scene.obstacles])
+    return Inside([load_mesh(o, solids.scene_dir(scene)) for o in scene.obstacles])
 
 
 def _prepare_output(out: Path) -> Path:

@@ -576,7 +576,7 @@ def boundary_particles(obstacles: Iterable[Any], scene_dir: str | os.PathLike,
     for obstacle in obstacles:
         own = getattr(obstacle, "spacing", 0.0) or 0.0
         spacing = float(own if own > 0 else spacing_default)
-        points, normals = _cached_sampling(obstacle, Path(scene_dir), spacing)
+        points, normals = sample_obstacle(obstacle, scene_dir, spacing)
         all_points.append(points)
         all_normals.append(normals)
     return np.concatenate(all_points), np.concatenate(all_normals)
@@ -614,8 +614,17 @@ def _sha256_file(path: Path, label: str) -> str:
         raise MeshError(f"{label}: cannot be read ({e.strerror or e})") from e
 
 
-def _cached_sampling(obstacle: Any, scene_dir: Path,
-                     spacing: float) -> tuple[np.ndarray, np.ndarray]:
+def sample_obstacle(obstacle: Any, scene_dir: str | os.PathLike,
+                    spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """One obstacle's boundary particles at ``spacing`` (m), from the cache
+    when it holds them (see ``boundary_particles``).
+
+    Returns
+    -------
+    points : (n, 3) float64 array, m
+    normals : (n, 3) float64 array, unit
+    """
+    scene_dir = Path(scene_dir)
     key = cache_key(obstacle, scene_dir, spacing)
     path = cache_dir() / f"{key}.npz"
     cached = _read_cache(path, key)

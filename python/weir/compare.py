@@ -39,12 +39,14 @@ from . import __version__
 from .atomic import write_atomic
 from .bake import MANIFEST_NAME, bake
 from .errors import SimulationError, WeirError
+from .methods import METHODS as ALL_METHODS
+from .methods import NAMES, PAPER
 from .scene import Scene
 
-#: Bake order; the report's columns follow the paper's Table 1 (baseline first).
-METHODS = ("nie", "ihmsen")
-TABLE_METHODS = ("ihmsen", "nie")
-METHOD_NAMES = {"nie": "Nie et al. (paper)", "ihmsen": "Ihmsen et al. 2010 (baseline)"}
+#: Bake order; the report's columns follow the paper's Table 1 (baselines first).
+METHODS = NAMES
+TABLE_METHODS = tuple(m for m in NAMES if m != PAPER) + (PAPER,)
+METHOD_NAMES = {m.name: m.title for m in ALL_METHODS}
 DEFAULT_SAMPLINGS = ("even", "random")
 #: The sampling label of a scene without obstacles.
 NO_OBSTACLES = "none"

@@ -22,6 +22,7 @@ if "OMP_WAIT_POLICY" not in os.environ:
 
 from ._weir_core import ffi, lib  # noqa: E402  (reads the variables above when loaded)
 from .errors import SimulationError, WeirError
+from .methods import NAMES
 
 
 def check_array(name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True) -> None:
@@ -50,7 +51,12 @@ def _check(status: int) -> None:
         raise SimulationError(ffi.string(lib.weir_last_error()).decode())
 
 
-METHODS = {"nie": 0, "ihmsen": 1}
+#: The core's boundary models in the order of its ``weir_method`` enum.
+METHODS: tuple[str, ...] = tuple(
+    ffi.string(lib.weir_method_name(k)).decode() for k in range(lib.WEIR_METHOD_COUNT))
+if METHODS != NAMES:
+    raise ImportError(f"the compiled core's boundary models {METHODS} differ from "
+                      f"weir.methods {NAMES}: rebuild the core (python build.py)")
 
 
 @dataclass(frozen=True)
@@ -72,8 +78,6 @@ class SolverParams:
     corrected_kernel : the paper's corrected kernel, eq. (10)-(11).
     surface_tension : Becker & Teschner kappa (1/s^2 per neighbour m^3), 0 = off.
     friction : share of tangential velocity the ihmsen baseline removes at solids.
-    boundary_spacing : nominal spacing of the boundary sampling in m; None = 0.75 d.
-        The baseline's uniform boundary mass is m (boundary_spacing / d)^2.
     """
 
     particle_radius: float
@@ -93,7 +97,6 @@ class SolverParams:
     corrected_kernel: bool = True
     surface_tension: float = 0.0
     friction: float = 0.0
-    boundary_spacing: float | None = None
 
     @property
     def spacing(self) -> float:
@@ -123,12 +126,11 @@ class SolverParams:
         c.clamp_pressure = int(bool(self.clamp_pressure))
         c.threads = self.threads
         if self.method not in METHODS:
-            raise WeirError(f"method must be one of {sorted(METHODS)}, got {self.method!r}")
-        c.method = METHODS[self.method]
+            raise WeirError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        c.method = METHODS.index(self.method)
         c.corrected_kernel = int(bool(self.corrected_kernel))
         c.surface_tension = self.surface_tension
         c.friction = self.friction
-        c.boundary_spacing = self.boundary_spacing or 0.75 * self.spacing
         for k in range(3):
             c.gravity[k] = self.gravity[k]
             c.box_min[k] = self.box_min[k]
@@ -193,11 +195,13 @@ class Solver:
     positions : (n, 3) array_like, m
     velocities : (n, 3) array_like, m/s, optional (zero)
     ids : (n,) int array_like, optional (0 .. n-1)
-    boundary : ((nb, 3), (nb, 3)) array_like pair, optional
-        Boundary particles on solid surfaces and their outward unit normals.
-        They are sorted in z-order once; ``boundary_pos``, ``boundary_normal``
-        (3, nb) and ``boundary_mass`` (nb,) hold them (masses by eq. (6) for
-        the paper's method, the fluid mass for the baseline).
+    boundary : tuple, optional
+        ``(points, normals)`` or ``(points, normals, spacing)``: boundary
+        particles on solid surfaces (nb, 3) in m, their outward unit normals
+        (nb, 3), and the nominal spacing of their sampling in m, one number
+        or (nb,) (default 0.75 d; the baseline's masses follow it). They are
+        sorted in z-order once; ``boundary_pos``, ``boundary_normal`` (3, nb)
+        and ``boundary_mass`` (nb,) hold them.
 
     The state lives in ``pos``/``vel`` (3, n) float32, ``density``,
     ``pressure`` (n,) float32 and ``ids`` (n,) int32. Particles are re-sorted
@@ -235,21 +239,26 @@ class Solver:
 
     def _set_boundary(self, boundary) -> None:
         if boundary is None:
-            points = normals = np.zeros((0, 3))
-        else:
-            points, normals = (np.asarray(a, dtype=np.float64) for a in boundary)
+            boundary = (np.zeros((0, 3)), np.zeros((0, 3)))
+        if len(boundary) not in (2, 3):
+            raise WeirError("boundary: expected (points, normals) or (points, normals, spacing)")
+        points, normals = (np.asarray(a, dtype=np.float64) for a in boundary[:2])
         nb = points.shape[0] if points.ndim == 2 else -1
         if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
             raise WeirError(f"boundary: expected points and normals of shape (nb, 3), got "
                             f"{points.shape} and {normals.shape}")
-        # The C side keeps pointers to these three arrays: private, shown read-only.
+        spacing = boundary[2] if len(boundary) == 3 else 0.75 * self.params.spacing
+        spacing = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (nb,))
+        # The C side keeps pointers to these arrays: private, shown read-only.
         self._bpos = np.ascontiguousarray(points.T, dtype=np.float32)
         self._bnormal = np.ascontiguousarray(normals.T, dtype=np.float32)
+        self._bspacing = np.ascontiguousarray(spacing, dtype=np.float32)
         self._bmass = np.zeros(nb, np.float32)
         b = ffi.new("weir_boundary *")
         b.n = nb
         b.pos = _ptr("float *", "boundary_pos", self._bpos, np.float32, (3, nb))
         b.normal = _ptr("float *", "boundary_normal", self._bnormal, np.float32, (3, nb))
+        b.spacing = _ptr("float *", "boundary_spacing", self._bspacing, np.float32, (nb,))
         b.mass = _ptr("float *", "boundary_mass", self._bmass, np.float32, (nb,))
         _check(lib.weir_sim_set_boundary(self._sim, b))
 
@@ -271,7 +280,7 @@ class Solver:
 
     @property
     def boundary_mass(self) -> np.ndarray:
-        """(nb,) boundary masses in kg: eq. (6), or the fluid mass (read-only)."""
+        """(nb,) boundary masses in kg, as the boundary model sets them (read-only)."""
         return self._read_only(self._bmass)
 
     def _particles(self):

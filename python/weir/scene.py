@@ -27,6 +27,7 @@ from typing import Any, Callable, NoReturn
 import numpy as np
 
 from .errors import WeirError
+from .methods import NAMES as METHOD_NAMES
 from .shapes import DEFAULT_TEXT, SHAPES
 
 #: Lattice counts are floor(extent / spacing + LATTICE_EPS), so that an extent
@@ -175,8 +176,9 @@ class Simulation:
     clamp_pressure : bool
         Keep pressures >= 0 (prevents clumping at the free surface).
     method : str
-        Boundary method for solids: "nie" (the paper's weighted boundary
-        particles) or "ihmsen" (the Ihmsen et al. 2010 baseline).
+        Boundary method for solids, one of ``weir.methods.NAMES``: "nie"
+        (the paper's weighted boundary particles) or "ihmsen" (the Ihmsen et
+        al. 2010 baseline).
     corrected_kernel : bool
         Use the paper's corrected kernel, eqs. (10)-(11), against negative
         pressure at the free surface.
@@ -198,7 +200,7 @@ class Simulation:
     threads: int = _key(_integer, 0, _at_least(0))
     gravity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, -9.81))
     clamp_pressure: bool = _key(_boolean, True)
-    method: str = _key(_string, "nie", _one_of("nie", "ihmsen"))
+    method: str = _key(_string, METHOD_NAMES[0], _one_of(*METHOD_NAMES))
     corrected_kernel: bool = _key(_boolean, True)
     surface_tension: float = _key(_number, 0.0, _at_least(0))
     friction: float = _key(_number, 0.0, _closed_interval(0, 1))
@@ -492,7 +494,7 @@ class Scene:
             density_error=sim.density_error, min_iterations=sim.min_iterations,
             max_iterations=sim.max_iterations, gravity=sim.gravity,
             threads=sim.threads, clamp_pressure=sim.clamp_pressure, mass=fluid.mass or None,
-            boundary_spacing=self.boundary_spacing(), **boundary)
+            **boundary)
 
     def check_memory(self, threads: int | None = None) -> None:
         """Refuse, before anything is allocated, a scene larger than free memory.

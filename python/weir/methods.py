@@ -1,0 +1,31 @@
+"""The boundary models for solids, in the order of the core's ``weir_method``.
+
+One list for the scene schema, the command line, ``weir compare`` and the
+Blender add-on (which holds this file as ``weir_liquid/methods.py``), so it
+imports nothing. ``weir.core`` checks it against the names the core gives.
+Adding a model: its C file under ``csrc/`` and one line here.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class Method(NamedTuple):
+    """A boundary model: its scene name, report title, short label and tooltip."""
+
+    name: str
+    title: str
+    label: str
+    description: str
+
+
+METHODS: tuple[Method, ...] = (
+    Method("nie", "Nie et al. (paper)", "Paper (Nie et al.)",
+           "Weighted boundary particles and a boundary force in the pressure loop"),
+    Method("ihmsen", "Ihmsen et al. 2010 (baseline)", "Baseline (Ihmsen et al.)",
+           "The paper's baseline: unweighted boundary particles and direct forcing"),
+)
+#: The scene names, in order; the first is the default.
+NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
+#: The paper's own method: compared against every other.
+PAPER = "nie"
