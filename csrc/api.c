@@ -39,6 +39,11 @@ static int check_params(const weir_params *p)
                        p->time_step, p->rest_density, p->mass);
         return 1;
     }
+    if (p->free_surface < 0 || p->free_surface >= WEIR_SURFACE_COUNT) {
+        weir_set_error("free_surface must be 0 .. %d (a weir_free_surface), got %d",
+                       WEIR_SURFACE_COUNT - 1, p->free_surface);
+        return 1;
+    }
     if (!boundary_model_of(p->method)) {
         weir_set_error("method must be 0 .. %d (a weir_method), got %d", WEIR_METHOD_COUNT - 1,
                        p->method);
@@ -47,6 +52,10 @@ static int check_params(const weir_params *p)
     if (!(p->surface_tension >= 0.0) || !(p->friction >= 0.0 && p->friction <= 1.0)) {
         weir_set_error("need surface_tension >= 0 and 0 <= friction <= 1 (got %g, %g)",
                        p->surface_tension, p->friction);
+        return 1;
+    }
+    if (!(p->density_error_p99 > 0.0)) {
+        weir_set_error("density_error_p99 must be > 0 (got %g)", p->density_error_p99);
         return 1;
     }
     if (!(p->density_error > 0.0) || !(p->viscosity >= 0.0) || p->min_iterations < 1
@@ -129,7 +138,8 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     int64_t sums = capacity / WEIR_CHUNK + 1;
     sums = nb + 1 > sums ? nb + 1 : sums;
     s->chunk_sums = calloc((size_t)(4 * sums), sizeof(double));
-    if (!ok || !s->cand || !s->chunk_sums || !s->nl.offsets || !s->bnl.offsets) {
+    s->hist = calloc((size_t)s->threads * (WEIR_HIST_BINS + 1), sizeof(int64_t));
+    if (!ok || !s->cand || !s->chunk_sums || !s->hist || !s->nl.offsets || !s->bnl.offsets) {
         weir_set_error("out of memory for %lld particles", (long long)capacity);
         weir_sim_free(s);
         return NULL;
@@ -150,6 +160,7 @@ void weir_sim_free(weir_sim *s)
     }
     free(s->cand);
     free(s->chunk_sums);
+    free(s->hist);
     free(s->bstart);
     free(s);
 }

@@ -8,11 +8,22 @@
  * velocities after the prediction and after the integration (direct
  * forcing). The step picks the model once, never inside a loop.
  *
+ * After each step, for every model, a particle that ended closer than r
+ * (its radius) behind a boundary particle's tangent plane, the plane of the
+ * boundary particle nearest to where it started that faces it, is put back
+ * at r and loses its velocity into the solid (boundary_keep_out): the
+ * solids' counterpart of the container's clamp. The boundary force holds
+ * fluid under pressure; a splash particle, which has too few neighbours to
+ * be compressed, feels none (eqs. (10)-(11) give it no pressure), and would
+ * otherwise fly into or through a solid. The step counts these particles.
+ *
  *   boundary_nie.c     the paper's weighted masses, eqs. (5)-(6)
  *   boundary_ihmsen.c  the baseline: frozen fluid particles and direct
  *                      forcing (Ihmsen, Akinci, Gissler, Teschner 2010)
  */
+#include <math.h>
 #include <string.h>
+#include <omp.h>
 
 #include "internal.h"
 
@@ -25,6 +36,18 @@ static const boundary_model *const models[WEIR_METHOD_COUNT] = {
 const boundary_model *boundary_model_of(int32_t method)
 {
     return method >= 0 && method < WEIR_METHOD_COUNT ? models[method] : NULL;
+}
+
+float boundary_face_share(const weir_sim *s, int64_t i)
+{
+    const float on = (float)(WEIR_ON_FACE * s->prm.particle_radius);
+    float f = 1.0f;
+    for (int k = 0; k < 3; k++) {
+        float x = s->bnd.pos[k * s->bnd.n + i];
+        if (x - (float)s->prm.box_min[k] < on || (float)s->prm.box_max[k] - x < on)
+            f *= 0.5f;
+    }
+    return f;
 }
 
 int boundary_set(weir_sim *s, weir_boundary *b)
@@ -53,4 +76,108 @@ int boundary_set(weir_sim *s, weir_boundary *b)
         return 1;
     s->model->masses(s);
     return 0;
+}
+
+int32_t boundary_facing(const float *x0, int64_t n, int64_t i, const float *bx, const float *bn,
+                        int64_t hc, const uint16_t *nb, int32_t m, float r)
+{
+    float nearest = 9.0f * r * r;  /* farther than 3r: not against a solid */
+    for (int32_t k = 0; k < m; k++) {
+        int32_t j = nb[k];
+        float dx = x0[i] - bx[j], dy = x0[n + i] - bx[hc + j], dz = x0[2 * n + i] - bx[2 * hc + j];
+        float d2 = dx * dx + dy * dy + dz * dz;
+        if (dx * bn[j] + dy * bn[hc + j] + dz * bn[2 * hc + j] > 0.0f && d2 < nearest)
+            nearest = d2;
+    }
+    if (nearest == 9.0f * r * r)
+        return -1;
+    const float reach = (sqrtf(nearest) + r) * (sqrtf(nearest) + r);
+    float most = 0.0f;
+    for (int32_t k = 0; k < m; k++) {
+        int32_t j = nb[k];
+        float dx = x0[i] - bx[j], dy = x0[n + i] - bx[hc + j], dz = x0[2 * n + i] - bx[2 * hc + j];
+        float ahead = dx * bn[j] + dy * bn[hc + j] + dz * bn[2 * hc + j];
+        if (dx * dx + dy * dy + dz * dz <= reach && ahead > most)
+            most = ahead;
+    }
+    /* of those as far in front (within r / 20), the nearest */
+    float best = INFINITY;
+    int32_t kb = -1;
+    for (int32_t k = 0; k < m; k++) {
+        int32_t j = nb[k];
+        float dx = x0[i] - bx[j], dy = x0[n + i] - bx[hc + j], dz = x0[2 * n + i] - bx[2 * hc + j];
+        float ahead = dx * bn[j] + dy * bn[hc + j] + dz * bn[2 * hc + j];
+        float d2 = dx * dx + dy * dy + dz * dz;
+        if (ahead > 0.0f && ahead >= most - 0.05f * r && d2 <= reach && d2 < best) {
+            best = d2;
+            kb = j;
+        }
+    }
+    return kb;
+}
+
+int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit visit,
+                      const void *arg)
+{
+    const int64_t nbd = s->bnd.n, hc = s->bnl.buf_cap;
+    const int32_t *off = s->bnl.offsets;
+    const uint16_t *idx = s->bnl.indices;
+    const grid_t *g = &s->grid;
+    int64_t count = 0;
+    if (nbd == 0)
+        return 0;
+#pragma omp parallel num_threads(s->threads) reduction(+ : count)
+    {
+        /* the halo's boundary positions and normals, rows x, y, z, nx, ny, nz */
+        float *bx = s->bnl.buf[omp_get_thread_num()], *bn = bx + 3 * hc;
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t a = 0; a < g->nact; a++) {
+            if (off[g->act_first[a]] == off[g->act_first[a + 1]])
+                continue;
+            halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
+            halo_copy(&s->bnl, a, s->bnd.normal, nbd, 3, bn);
+            for (int64_t i = g->act_first[a]; i < g->act_first[a + 1]; i++)
+                count += visit(s, p, arg, i, bx, bn, hc, idx + off[i], off[i + 1] - off[i]);
+        }
+    }
+    return count;
+}
+
+/* Keep fluid particle i out of the solids (see the header); arg: where the
+ * particles started, (3, n). Returns 1 if it was moved. */
+static int keep_out_one(const weir_sim *s, const weir_particles *p, const void *arg, int64_t i,
+                        const float *bx, const float *bn, int64_t hc, const uint16_t *nb,
+                        int32_t m)
+{
+    const float *x0 = arg;
+    float *x = p->pos, *v = p->vel;
+    const int64_t n = p->n;
+    const float r = (float)s->prm.particle_radius;
+    const float out = 1.02f * r;  /* clear of the surface, r from the boundary particles */
+    int32_t kb = boundary_facing(x0, n, i, bx, bn, hc, nb, m, r);
+    if (kb < 0)
+        return 0;
+    const float nrm[3] = {bn[kb], bn[hc + kb], bn[2 * hc + kb]};
+    float dist = 0.0f, gap = 0.0f;
+    for (int c = 0; c < 3; c++) {
+        float e = x[c * n + i] - bx[c * hc + kb];
+        dist += e * nrm[c];
+        gap += e * e;
+    }
+    if (dist >= r || gap >= 4.0f * r * r)  /* in front, or beside the boundary particle */
+        return 0;
+    float vn = 0.0f;
+    for (int c = 0; c < 3; c++) {
+        x[c * n + i] += (out - dist) * nrm[c];
+        vn += v[c * n + i] * nrm[c];
+    }
+    if (vn < 0.0f)
+        for (int c = 0; c < 3; c++)
+            v[c * n + i] -= vn * nrm[c];
+    return 1;
+}
+
+int64_t boundary_keep_out(const weir_sim *s, const weir_particles *p, const float *x0)
+{
+    return boundary_each(s, p, keep_out_one, x0);
 }

@@ -56,16 +56,20 @@ typedef struct {
     int64_t cap;
 } cand_t;
 
+#define WEIR_HIST_BINS 2048     /* compression histogram of the stopping rule ... */
+#define WEIR_HIST_WIDTH 5e-5    /* ... per bin, so bins reach 10 %; then one more for beyond */
 #define WEIR_FLY_NEIGHBORS 5    /* fewer fluid neighbours: isolated */
 #define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
 
 /* A boundary model (boundary.c): the masses of the z-sorted boundary
  * particles, and an optional direct forcing of positions x and velocities
- * v (NULL: positions only), both (3, n). */
+ * v (NULL: positions only), both (3, n), of particles that started the
+ * step at x0. */
 typedef struct {
     const char *name;
     void (*masses)(weir_sim *s);
-    void (*correct)(const weir_sim *s, const weir_particles *p, float *x, float *v);
+    void (*correct)(const weir_sim *s, const weir_particles *p, const float *x0, float *x,
+                    float *v);
 } boundary_model;
 
 struct weir_sim {
@@ -94,6 +98,7 @@ struct weir_sim {
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
     nlist_t bnl;                /* fluid-boundary */
     double *chunk_sums;         /* (4 per brick or WEIR_CHUNK particles) sums in their order */
+    int64_t *hist;              /* (threads, WEIR_HIST_BINS + 1) compression counts */
     cand_t *cand;               /* (threads) neighbour search scratch, grows */
 };
 
@@ -114,7 +119,30 @@ int grid_cell_ranges(const grid_t *g, const int32_t *start, const float x[3], in
 /* boundary.c, boundary_nie.c, boundary_ihmsen.c */
 extern const boundary_model boundary_nie, boundary_ihmsen;
 const boundary_model *boundary_model_of(int32_t method);
+/* A boundary particle closer than WEIR_ON_FACE r to a container face lies
+ * on it; half the surface it samples is then beyond the face, where the
+ * wall already stands for the fluid: its share is 1/2 per such face. */
+#define WEIR_ON_FACE 0.01
+float boundary_face_share(const weir_sim *s, int64_t i);
 int boundary_set(weir_sim *s, weir_boundary *b);
+int64_t boundary_keep_out(const weir_sim *s, const weir_particles *p, const float *x0);
+/* Calls visit for every fluid particle i with boundary neighbours, brick by
+ * brick, with the brick's boundary halo copied (bx, bn: positions and
+ * normals, rows hc apart) and i's neighbours there (nb[0 .. m)); returns
+ * the sum of what it returned. */
+typedef int (*boundary_visit)(const weir_sim *s, const weir_particles *p, const void *arg,
+                              int64_t i, const float *bx, const float *bn, int64_t hc,
+                              const uint16_t *nb, int32_t m);
+int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit visit,
+                      const void *arg);
+/* Of fluid particle i's m boundary neighbours nb (places in the halo copies
+ * bx, bn of positions and normals, rows hc apart), the one whose tangent
+ * plane x0_i lies farthest in front of, among those that face x0_i and lie
+ * within r of the nearest such (the nearest of those as far in front): the
+ * face it is against, also beside a convex edge, where the other face's
+ * boundary particles are as near. -1 if none faces it within 3r. */
+int32_t boundary_facing(const float *x0, int64_t n, int64_t i, const float *bx, const float *bn,
+                        int64_t hc, const uint16_t *nb, int32_t m, float r);
 
 /* walls.c */
 void walls_init(weir_sim *s);

@@ -3,7 +3,8 @@
  *
  *   neighbours -> non-pressure forces, p = 0, F_p = 0 ->
  *   repeat { predict v*, x*; predict rho*, update p; pressure force }
- *   until the mean compression is below the threshold -> integrate.
+ *   until the mean compression and its 99th percentile are below their
+ *   thresholds -> integrate.
  *
  * Pressure force: eq. (3) with rho_i = rho_j = rho0 as in eq. (8), keeping
  * the symmetric sum p_i + p_j rather than eq. (8)'s last line (which sets
@@ -16,23 +17,40 @@
  * Integration: leap-frog (kick-drift): v += dt a; x += dt v.
  * The density error is the mean over particles of max(rho* - rho0, 0)/rho0:
  * free-surface particles (rho* < rho0) count as zero error, so they cannot
- * cancel compressed ones as a signed mean would.
+ * cancel compressed ones as a signed mean would. They still dilute it: a
+ * dam break's mean stayed at or below 0.44 % while single particles reached
+ * 5.7 %, so with a 1 % threshold the loop always stopped at its minimum.
+ * The loop therefore also runs until the 99th percentile of the
+ * compression is below its own threshold. The percentile, not the maximum:
+ * one particle that cannot be decompressed (held against a solid by the
+ * baseline's direct forcing) would otherwise keep every step at
+ * max_iterations, its pressure growing each time.
  *
  * Solids (boundary.c): boundary particles k with masses m_k add
  * m_k W(x*_i - x_k) to the density (eq. (7)) and the boundary force
- * -2 p_i / rho0^2 sum_k m_k grad W(x*_i - x_k) inside the loop (eq. (9),
- * with the same factor 2 as the fluid term above: a boundary particle acts
- * as fluid at p_i). The two methods differ in the masses (eq. (6) or the
- * fluid mass) and in the baseline's direct forcing pass, chosen once per
- * step, not in the hot loops.
+ * -(p_i + p_w) / rho0^2 sum_k m_k grad W(x*_i - x_k) inside the loop (eq.
+ * (9), in the symmetric form of the fluid term above: a boundary particle
+ * acts as fluid at the pressure p_w); the container's walls act likewise.
+ * Departure: p_w is not p_i (the mirror of eq. (8)) but, as Adami, Hu and
+ * Adams 2012 set their wall pressure, a Shepard average of the fluid
+ * pressures: of the neighbours' for solids, of their mirror images across
+ * the nearest face for the walls. Both give the same force on fluid at a
+ * uniform pressure; with p_w = p_i a particle's own pressure pushed it off
+ * every wall with twice its share, and a resting tank never settled.
+ * The models differ in the masses and in the baseline's direct forcing
+ * pass, chosen once per step, not in the hot loops.
  *
- * Corrected kernel (eq. (10)-(11)): with m_j / rho_j = m / rho0 constant, as
- * section 4.3 takes them, alpha(x_i) = 1 / sum_j (m/rho0) W_ij = rho0 / rho*_i
- * and the corrected density sum_j m W_ij alpha(x_i) is rho0. Applied where
- * the kernel sum is deficient (alpha > 1, the free surface) this gives
- * rho_bar_i = max(rho*_i, rho0): a particle short of neighbours is no longer
- * read as expanded, so it gets no negative pressure and the loop does not
- * stop early on it. The raw rho* is what the output reports.
+ * Free surface (one choice, weir_free_surface). The corrected kernel (eqs.
+ * (10)-(11)): with m_j / rho_j = m / rho0 constant, as section 4.3 takes
+ * them, alpha(x_i) = 1 / sum_j (m/rho0) W_ij = rho0 / rho*_i and the
+ * corrected density sum_j m W_ij alpha(x_i) is rho0. Applied where the
+ * kernel sum is deficient (alpha > 1, the free surface) this gives rho_bar_i
+ * = max(rho*_i, rho0): a particle short of neighbours is no longer read as
+ * expanded, gets no negative pressure increment, and the loop does not stop
+ * early on it; its pressure never falls within a step. The clamp instead
+ * lets an increment be negative but keeps p >= 0. With the corrected kernel
+ * the clamp never acts, so they are one option, not two. The raw rho* is
+ * what the output reports.
  * Surface tension: Becker & Teschner 2007, a_i = -kappa sum_j (x_i - x_j) W_ij
  * (equal masses).
  *
@@ -124,11 +142,45 @@ static inline void scalar_xsph_sum(const float *x, const float *y, const float *
     }
 }
 
-/* Gravity, XSPH viscosity and the walls' hydrostatic support (walls.c) from
- * the positions and velocities at the start of the step; resets pressure and
- * pressure acceleration. The support is scaled by min(1, p_i / (rho0 |g| h))
- * with the pressure of the previous step: the extrapolation assumes fluid
- * under hydrostatic pressure, which a free or splashing particle is not. */
+/* Active brick a's boundary halo, rows x, y, z, mass, into dst (rows
+ * s->bnl.buf_cap apart); nothing without boundary particles. */
+static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
+{
+    if (s->bnd.n > 0) {
+        halo_copy(&s->bnl, a, s->bnd.pos, s->bnd.n, 3, dst);
+        halo_copy(&s->bnl, a, s->bnd.mass, s->bnd.n, 1, dst + 3 * s->bnl.buf_cap);
+    }
+}
+
+/* -(1/rho0) sum_k m_k |g(r)| (x_i - x_k)(x_i - x_k)^T g over the boundary
+ * particles k of halo copy bx (rows x, y, z, mass, bc apart): the
+ * hydrostatic part of the pressure the solids take, p_w + rho0 g.(x_k - x_i),
+ * as walls_support gives it for the container (Adami et al. 2012). */
+static inline void boundary_support(const float *bx, int64_t bc, const uint16_t *nb, int32_t k0,
+                                    int32_t k1, float xi, float yi, float zi, const float g[3],
+                                    float inv_rho0, const kernel_t *ker, float a[3])
+{
+    const float *by = bx + bc, *bz = by + bc, *bm = bz + bc;
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float dx = xi - bx[j], dy = yi - by[j], dz = zi - bz[j];
+        float r = sqrtf(dx * dx + dy * dy + dz * dz);
+        if (r <= 0.0f)
+            continue;
+        float f = -inv_rho0 * bm[j] * -kernel_grad_scale(ker, r) * (dx * g[0] + dy * g[1]
+                                                                    + dz * g[2]);
+        a[0] += f * dx;
+        a[1] += f * dy;
+        a[2] += f * dz;
+    }
+}
+
+/* Gravity, XSPH viscosity and the hydrostatic support of the walls
+ * (walls.c) and solids from the positions and velocities at the start of
+ * the step; resets pressure and pressure acceleration. The support is
+ * scaled by min(1, p_i / (rho0 |g| h)) with the pressure of the previous
+ * step: the extrapolation assumes fluid under hydrostatic pressure, which a
+ * free or splashing particle is not. */
 static void external_forces(const weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
@@ -146,17 +198,23 @@ static void external_forces(const weir_sim *s, weir_particles *p)
                                        : 0.0f;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
-    const int64_t hc = s->nl.buf_cap;
+    const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
+    const int32_t *boff = s->bnl.offsets;
+    const uint16_t *bnb = s->bnl.indices;
+    const float grav[3] = {gx, gy, gz}, inv_rho0 = (float)(1.0 / s->prm.rest_density);
     const grid_t *g = &s->grid;
 #pragma omp parallel num_threads(s->threads)
     {
         /* the halo's positions and velocities, rows x, y, z, vx, vy, vz */
-        float *hx = s->nl.buf[omp_get_thread_num()], *hy = hx + hc, *hz = hy + hc;
-        float *hu = hz + hc, *hv = hu + hc, *hw = hv + hc;
+        int t = omp_get_thread_num();
+        float *hx = s->nl.buf[t], *hy = hx + hc, *hz = hy + hc;
+        float *hu = hz + hc, *hv = hu + hc, *hw = hv + hc, *bx = s->bnl.buf[t];
 #pragma omp for schedule(dynamic, 1)
         for (int64_t a = 0; a < g->nact; a++) {
             halo_copy(&s->nl, a, p->pos, n, 3, hx);
             halo_copy(&s->nl, a, p->vel, n, 3, hu);
+            if (boff[g->act_first[a]] < boff[g->act_first[a + 1]])
+                boundary_halo(s, a, bx);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float sum[6], sup[3];
@@ -167,6 +225,8 @@ static void external_forces(const weir_sim *s, weir_particles *p)
                     scalar_xsph_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first,
                                     &ker, sum);
                 walls_support(s, x[i], y[i], z[i], sup);
+                boundary_support(bx, bc, bnb, boff[i], boff[i + 1], x[i], y[i], z[i], grav,
+                                 inv_rho0, &ker, sup);
                 float f = p->pressure[i] * inv_pref;
                 f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
                 ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
@@ -191,22 +251,28 @@ static void predict(const weir_sim *s, weir_particles *p)
         xp[i] = x[i] + dt * (v[i] + dt * (ae[i] + ap[i]));
 }
 
-/* Active brick a's boundary halo, rows x, y, z, mass, into dst (rows
- * s->bnl.buf_cap apart); nothing without boundary particles. */
-static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
-{
-    if (s->bnd.n > 0) {
-        halo_copy(&s->bnl, a, s->bnd.pos, s->bnd.n, 3, dst);
-        halo_copy(&s->bnl, a, s->bnd.mass, s->bnd.n, 1, dst + 3 * s->bnl.buf_cap);
-    }
-}
-
 /* Density-error figures of one correction. */
 typedef struct {
     double avg, max;            /* mean compression, maximum signed error */
+    double p99;                 /* 99th percentile of the compression */
     double near_avg;            /* mean |error| of particles with boundary neighbours */
     int64_t near;               /* their number */
 } density_report;
+
+/* The compression below which the fraction q of the n particles lies, from
+ * the threads' histograms (the upper edge of its bin; max beyond the last). */
+static double percentile(const weir_sim *s, int64_t n, double q, double max)
+{
+    const int64_t want = (int64_t)ceil(q * (double)n);
+    int64_t seen = 0;
+    for (int b = 0; b < WEIR_HIST_BINS; b++) {
+        for (int t = 0; t < s->threads; t++)
+            seen += s->hist[(size_t)t * (WEIR_HIST_BINS + 1) + b];
+        if (seen >= want)
+            return (b + 1) * WEIR_HIST_WIDTH;
+    }
+    return max;
+}
 
 /* rho*_i from predicted positions (eq. (7) plus the walls), p_i += delta
  * (rho_bar_i - rho0). Threads take bricks as they come free; the sums go
@@ -220,17 +286,21 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
     const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float m = (float)s->prm.mass, rho0 = (float)s->prm.rest_density;
     const float delta = (float)s->delta, inv_rho0 = 1.0f / rho0;
-    const int clamp = s->prm.clamp_pressure, corrected = s->prm.corrected_kernel;
+    const int corrected = s->prm.free_surface == WEIR_SURFACE_CORRECTED_KERNEL;
+    const int clamp = s->prm.free_surface == WEIR_SURFACE_CLAMP;
     const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
     const grid_t *g = &s->grid;
     double *part = s->chunk_sums;
+    const float inv_width = (float)(1.0 / WEIR_HIST_WIDTH);
 #pragma omp parallel num_threads(s->threads)
     {
         int t = omp_get_thread_num();
         float *hx = s->nl.buf[t], *hy = hx + hc, *hz = hy + hc;
         float *bx = s->bnl.buf[t], *by = bx + bc, *bz = by + bc, *bm = bz + bc;
+        int64_t *hist = s->hist + (size_t)t * (WEIR_HIST_BINS + 1);
+        memset(hist, 0, sizeof(int64_t) * (WEIR_HIST_BINS + 1));
 #pragma omp for schedule(dynamic, 1)
         for (int64_t a = 0; a < g->nact; a++) {
             double sum = 0.0, mx = -INFINITY, near_sum = 0.0, near = 0.0;
@@ -255,6 +325,8 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
                 p->pressure[i] = (clamp && pr < 0.0f) ? 0.0f : pr;
                 p->density[i] = rho;
                 sum += err > 0.0f ? err : 0.0f;
+                float bin = err > 0.0f ? err * inv_width : 0.0f;
+                hist[bin < (float)WEIR_HIST_BINS ? (int)bin : WEIR_HIST_BINS]++;
                 mx = err > mx ? err : mx;
                 if (boff[i + 1] > boff[i]) {
                     near_sum += fabsf(err);
@@ -267,7 +339,7 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
             part[4 * a + 3] = near;
         }
     }
-    density_report rep = {0.0, -INFINITY, 0.0, 0};
+    density_report rep = {0.0, -INFINITY, 0.0, 0.0, 0};
     double near_sum = 0.0, near = 0.0;
     for (int64_t c = 0; c < g->nact; c++) {
         rep.avg += part[4 * c];
@@ -276,14 +348,76 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
         near += part[4 * c + 3];
     }
     rep.avg = n > 0 ? rep.avg / (double)n : 0.0;
+    rep.p99 = percentile(s, n, 0.99, rep.max);
     rep.max = n > 0 ? rep.max : 0.0;
     rep.near = (int64_t)near;
     rep.near_avg = near > 0.0 ? near_sum / near : 0.0;
     return rep;
 }
 
+/* The pressure the solids take next to particle i: the Shepard average of
+ * the pressures of its fluid neighbours, itself included (Adami, Hu, Adams
+ * 2012, eq. (27) without the body force, which external_forces adds). */
+static inline float shepard_pressure(const float *x, const float *y, const float *z,
+                                     const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
+                                     int64_t i, const kernel_t *ker)
+{
+    float ws = ker->w0, ps = ker->w0 * pr[i];
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
+        float w = kernel_w(ker, sqrtf(dx * dx + dy * dy + dz * dz));
+        ws += w;
+        ps += w * pr[j];
+    }
+    return ps / ws;
+}
+
+/* The same average over the mirror images of the neighbours across a
+ * container face (axis, plane), as the wall's samples see the fluid: the
+ * first layer at the face counts, the layers behind it hardly. */
+static inline float ghost_pressure(const float *x, const float *y, const float *z,
+                                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
+                                   int64_t i, const kernel_t *ker, int axis, float plane)
+{
+    const float *c[3] = {x, y, z};
+    const float xi[3] = {x[i], y[i], z[i]};
+    float ws = kernel_w(ker, 2.0f * fabsf(xi[axis] - plane)), ps = ws * pr[i];
+    for (int32_t k = k0; k < k1; k++) {
+        int32_t j = nb[k];
+        float d[3] = {xi[0] - c[0][j], xi[1] - c[1][j], xi[2] - c[2][j]};
+        d[axis] = xi[axis] + c[axis][j] - 2.0f * plane;
+        float w = kernel_w(ker, sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
+        ws += w;
+        ps += w * pr[j];
+    }
+    return ws > 0.0f ? ps / ws : pr[i];
+}
+
+/* The container face nearest to x within h: its axis (-1 if none) and plane. */
+static inline void nearest_face(const weir_sim *s, float x, float y, float z, int *axis,
+                                float *plane)
+{
+    const float p[3] = {x, y, z};
+    float best = s->ker.h;
+    for (int k = 0; k < 3; k++) {
+        float lo = p[k] - (float)s->prm.box_min[k], hi = (float)s->prm.box_max[k] - p[k];
+        if (lo < best) {
+            best = lo;
+            *axis = k;
+            *plane = (float)s->prm.box_min[k];
+        }
+        if (hi < best) {
+            best = hi;
+            *axis = k;
+            *plane = (float)s->prm.box_max[k];
+        }
+    }
+}
+
 /* a_p,i = -m / rho0^2 sum_j (p_i + p_j) grad W(x*_i - x*_j) (eq. (8), see
- * the header) - 2 p_i / rho0^2 sum_k m_k grad W(x*_i - x_k) (eq. (9)) + walls. */
+ * the header) - (p_i + p_w) / rho0^2 sum_k m_k grad W(x*_i - x_k) (eq. (9))
+ * + walls, p_w the Shepard pressure of the neighbours (see the header). */
 static void pressure_accel(const weir_sim *s, weir_particles *p)
 {
     int64_t n = p->n;
@@ -292,7 +426,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
     const int32_t *off = s->nl.offsets, *boff = s->bnl.offsets;
     const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float rho0 = (float)s->prm.rest_density;
-    const float c = (float)s->prm.mass / (rho0 * rho0), cw = 2.0f / (rho0 * rho0);
+    const float c = (float)s->prm.mass / (rho0 * rho0), inv_rho02 = 1.0f / (rho0 * rho0);
     const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     const int simd = s->simd;
@@ -329,16 +463,29 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
                                     sum);
                 float gw[3];
                 walls_gradient(s, x[i], y[i], z[i], gw);
-                ax[i] = -c * sum[0] + cw * pi * (gw[0] - bsx);
-                ay[i] = -c * sum[1] + cw * pi * (gw[1] - bsy);
-                az[i] = -c * sum[2] + cw * pi * (gw[2] - bsz);
+                const int walled = gw[0] != 0.0f || gw[1] != 0.0f || gw[2] != 0.0f
+                                   || boff[i + 1] > boff[i];
+                float pw = pi;
+                if (walled) {
+                    int axis = -1;
+                    float plane = 0.0f;
+                    nearest_face(s, x[i], y[i], z[i], &axis, &plane);
+                    pw = axis >= 0 ? ghost_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
+                                                    i - first, &ker, axis, plane)
+                                   : shepard_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
+                                                      i - first, &ker);
+                }
+                const float cw = (pi + pw) * inv_rho02;
+                ax[i] = -c * sum[0] + cw * (gw[0] - bsx);
+                ay[i] = -c * sum[1] + cw * (gw[1] - bsy);
+                az[i] = -c * sum[2] + cw * (gw[2] - bsz);
             }
         }
     }
 }
 
 /* v += dt (a_ext + a_p); x += dt v; keep x inside the box (a safety net: the
- * wall force keeps particles r away). Fills the maximum speed (NaN if any
+ * wall force keeps particles r away). The start of the step goes to pred. Fills the maximum speed (NaN if any
  * velocity is not finite), kinetic energy and flying count of st. */
 static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
 {
@@ -365,6 +512,7 @@ static void integrate(weir_sim *s, weir_particles *p, weir_stats *st)
             float v2 = 0.0f;
             for (int k = 0; k < 3; k++) {
                 int64_t a = k * n + i;
+                p->pred[a] = p->pos[a];  /* where it started, for boundary_keep_out */
                 float v = p->vel[a] + dt * (p->acc_ext[a] + p->acc_p[a]);
                 float x = p->pos[a] + dt * v;
                 if (x < lo[k]) {
@@ -406,29 +554,32 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     external_forces(s, p);
     double t3 = omp_get_wtime();
     /* the model's direct forcing, if it has one, chosen once per step */
-    void (*correct)(const weir_sim *, const weir_particles *, float *, float *) =
+    void (*correct)(const weir_sim *, const weir_particles *, const float *, float *, float *) =
         s->bnd.n > 0 ? s->model->correct : NULL;
     int it = 0;
-    density_report rep = {0.0, 0.0, 0.0, 0};
+    density_report rep = {0.0, 0.0, 0.0, 0.0, 0};
     while (it < s->prm.max_iterations) {
         predict(s, p);
         if (correct)
-            correct(s, p, p->pred, NULL);
+            correct(s, p, p->pos, p->pred, NULL);
         rep = density_pressure(s, p);
         pressure_accel(s, p);
         it++;
-        if (it >= s->prm.min_iterations && rep.avg < s->prm.density_error)
+        if (it >= s->prm.min_iterations && rep.avg < s->prm.density_error
+            && rep.p99 < s->prm.density_error_p99)
             break;
     }
     double t4 = omp_get_wtime();
     integrate(s, p, st);
     if (correct)
-        correct(s, p, p->pos, p->vel);
+        correct(s, p, p->pred, p->pos, p->vel);
+    st->kept_out = boundary_keep_out(s, p, p->pred);
     double t5 = omp_get_wtime();
     double vmax = st->max_speed;
     st->iterations = it;
     st->avg_density_error = rep.avg;
     st->max_density_error = rep.max;
+    st->p99_density_error = rep.p99;
     st->near_boundary = rep.near;
     st->near_boundary_error = rep.near_avg;
     st->neighbor_pairs = s->nl.offsets[p->n];

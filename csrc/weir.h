@@ -19,6 +19,14 @@
 /* cdef-begin */
 typedef struct weir_sim weir_sim;
 
+/* What keeps the free surface from pulling itself together (pcisph.c). */
+typedef enum {
+    WEIR_SURFACE_CORRECTED_KERNEL = 0, /* eqs. (10)-(11): rho_bar = max(rho*, rho0) */
+    WEIR_SURFACE_CLAMP = 1,            /* p = max(p + delta (rho* - rho0), 0) */
+    WEIR_SURFACE_NONE = 2,             /* plain PCISPH: negative pressures */
+    WEIR_SURFACE_COUNT
+} weir_free_surface;
+
 /* Boundary models for solids (boundary_*.c); weir_method_name() names them. */
 typedef enum {
     WEIR_METHOD_NIE = 0,      /* the paper's weighted boundary particles, eqs. (5)-(9) */
@@ -34,14 +42,14 @@ typedef struct {
     double gravity[3];        /* [m/s^2] */
     double viscosity;         /* XSPH coefficient epsilon, dimensionless */
     double density_error;     /* PCISPH threshold on the mean compression */
+    double density_error_p99; /* ... and on the 99th percentile of the compression */
     int32_t min_iterations;
     int32_t max_iterations;
-    int32_t clamp_pressure;   /* 1: keep p >= 0 (free-surface tension off) */
     int32_t threads;          /* 0: all cores */
     double box_min[3];        /* container interior [m] */
     double box_max[3];
     int32_t method;           /* a weir_method: the boundary model of solids */
-    int32_t corrected_kernel; /* 1: the paper's corrected kernel, eq. (10)-(11) */
+    int32_t free_surface;     /* a weir_free_surface */
     double surface_tension;   /* Becker & Teschner 2007 kappa [1/s^2 per m^3 of neighbours] */
     double friction;          /* Ihmsen baseline: share of tangential velocity removed */
 } weir_params;
@@ -71,6 +79,7 @@ typedef struct {
     int32_t threads;          /* OpenMP threads used */
     double avg_density_error; /* mean of max(rho* - rho0, 0) / rho0 */
     double max_density_error; /* max of (rho* - rho0) / rho0 */
+    double p99_density_error; /* 99th percentile of max(rho* - rho0, 0) / rho0 */
     double max_speed;         /* [m/s] after integration */
     int64_t neighbor_pairs;   /* directed fluid-fluid pairs */
     int64_t boundary_pairs;   /* fluid-boundary pairs */
@@ -78,6 +87,7 @@ typedef struct {
     double near_boundary_error; /* their mean |rho* - rho0| / rho0 */
     double kinetic_energy;    /* [J] */
     int64_t flying;           /* isolated (< 5 neighbours) particles faster than 0.5 m/s */
+    int64_t kept_out;         /* particles put back out of a solid after the step */
     double t_sort;            /* seconds per phase */
     double t_neighbors;
     double t_forces;

@@ -22,7 +22,7 @@ if "OMP_WAIT_POLICY" not in os.environ:
 
 from ._weir_core import ffi, lib  # noqa: E402  (reads the variables above when loaded)
 from .errors import SimulationError, WeirError
-from .methods import NAMES
+from .methods import FREE_SURFACE, NAMES
 
 
 def check_array(name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True) -> None:
@@ -54,7 +54,7 @@ def _check(status: int) -> None:
 #: The core's boundary models in the order of its ``weir_method`` enum.
 METHODS: tuple[str, ...] = tuple(
     ffi.string(lib.weir_method_name(k)).decode() for k in range(lib.WEIR_METHOD_COUNT))
-if METHODS != NAMES:
+if METHODS != NAMES or lib.WEIR_SURFACE_COUNT != len(FREE_SURFACE):
     raise ImportError(f"the compiled core's boundary models {METHODS} differ from "
                       f"weir.methods {NAMES}: rebuild the core (python build.py)")
 
@@ -68,14 +68,17 @@ class SolverParams:
     rest_density : rho0 in kg/m^3.
     viscosity : XSPH coefficient epsilon (dimensionless, 0 = inviscid).
     density_error : PCISPH threshold on the mean compression (fraction).
+    density_error_p99 : ... and on the 99th percentile of the compression (fraction).
     min_iterations, max_iterations : bounds on the PCISPH corrections per step.
     gravity : acceleration in m/s^2 (Z up).
     box_min, box_max : container interior in m.
     threads : OpenMP threads, 0 = all cores.
-    clamp_pressure : keep pressures >= 0 (prevents free-surface clumping).
     mass : particle mass in kg; None derives rho0 * (2r)^3.
     method : boundary method for solids, "nie" (the paper) or "ihmsen" (baseline).
-    corrected_kernel : the paper's corrected kernel, eq. (10)-(11).
+    free_surface : what keeps the free surface from clumping, one of ``FREE_SURFACE``:
+        "corrected_kernel" (the paper's eqs. (10)-(11): no pressure increment
+        where the density is deficient), "clamp" (pressures kept >= 0) or
+        "none".
     surface_tension : Becker & Teschner kappa (1/s^2 per neighbour m^3), 0 = off.
     friction : share of tangential velocity the ihmsen baseline removes at solids.
     """
@@ -87,14 +90,14 @@ class SolverParams:
     rest_density: float = 1000.0
     viscosity: float = 0.01
     density_error: float = 0.01
+    density_error_p99: float = 0.01
     min_iterations: int = 3
     max_iterations: int = 50
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     threads: int = 0
-    clamp_pressure: bool = True
     mass: float | None = None
     method: str = "nie"
-    corrected_kernel: bool = True
+    free_surface: str = "corrected_kernel"
     surface_tension: float = 0.0
     friction: float = 0.0
 
@@ -121,14 +124,17 @@ class SolverParams:
         c.time_step = self.time_step
         c.viscosity = self.viscosity
         c.density_error = self.density_error
+        c.density_error_p99 = self.density_error_p99
         c.min_iterations = self.min_iterations
         c.max_iterations = self.max_iterations
-        c.clamp_pressure = int(bool(self.clamp_pressure))
         c.threads = self.threads
         if self.method not in METHODS:
             raise WeirError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         c.method = METHODS.index(self.method)
-        c.corrected_kernel = int(bool(self.corrected_kernel))
+        if self.free_surface not in FREE_SURFACE:
+            raise WeirError(f"free_surface must be one of {', '.join(FREE_SURFACE)}, "
+                            f"got {self.free_surface!r}")
+        c.free_surface = FREE_SURFACE.index(self.free_surface)
         c.surface_tension = self.surface_tension
         c.friction = self.friction
         for k in range(3):
@@ -153,6 +159,8 @@ class StepStats:
     near_boundary_error: float = 0.0
     kinetic_energy: float = 0.0
     flying: int = 0
+    p99_density_error: float = 0.0
+    kept_out: int = 0
     times: dict = field(default_factory=dict)
 
 
@@ -311,6 +319,8 @@ class Solver:
             threads=s.threads,
             avg_density_error=s.avg_density_error,
             max_density_error=s.max_density_error,
+            p99_density_error=s.p99_density_error,
+            kept_out=s.kept_out,
             max_speed=s.max_speed,
             neighbor_pairs=s.neighbor_pairs,
             boundary_pairs=s.boundary_pairs,

@@ -1,4 +1,5 @@
-"""The boundary models for solids, in the order of the core's ``weir_method``.
+"""The solver's named choices: boundary models for solids (in the order of
+the core's ``weir_method``) and free-surface treatments.
 
 One list for the scene schema, the command line, ``weir compare`` and the
 Blender add-on (which holds this file as ``weir_liquid/methods.py``), so it
@@ -29,3 +30,7 @@ METHODS: tuple[Method, ...] = (
 NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 #: The paper's own method: compared against every other.
 PAPER = "nie"
+
+#: What keeps the free surface from pulling itself together, in the order of
+#: the core's ``weir_free_surface``; the first is the default.
+FREE_SURFACE: tuple[str, ...] = ("corrected_kernel", "clamp", "none")
