@@ -69,7 +69,7 @@ def _rss_kib(field):
 
 def _worker(cfg):
     """One timed run; prints one JSON line."""
-    from weir import bake, core
+    from weir import bake, core, solids
     from weir.core import Solver, SolverParams
     if cfg["scene"] == "cbd":
         import weir.boundary  # noqa: F401  (and the mesh libraries it loads)
@@ -77,7 +77,8 @@ def _worker(cfg):
     base_kib = _rss_kib("VmRSS")     # the interpreter with numpy and weir loaded
     kw = {**iteration_kw(cfg["mode"]), "threads": cfg["threads"]}
     if cfg["scene"] == "cbd":
-        sim = bake._new_solver(core, cbd_scene(cfg.get("method", "nie"), **kw))
+        scene = cbd_scene(cfg.get("method", "nie"), **kw)
+        sim = bake._new_solver(core, scene, solids.Solids(scene))
     else:
         if cfg["scene"] == "scaled":
             params, pos = scaled_dam(cfg["n"])

@@ -38,6 +38,10 @@ from .scene import Scene
 PHASES = ("sort", "neighbors", "forces", "solve", "integrate")
 #: A particle may cross at most this fraction of the kernel support per step.
 MAX_SUPPORT_FRACTION = 0.5
+#: A blow-up this early, after a first step compressed more than this, comes
+#: from how the fluid was placed, not from the time step.
+STARTING_STEPS = 5
+STARTING_COMPRESSION = 0.1
 # Files of an earlier bake in the output folder, replaced by a new bake.
 _OLD_OUTPUT = re.compile(r"frame_\d{4,}\.ply|\.frame_\d{4,}\.ply\.tmp|"
                          r"manifest\.json|\.manifest\.json\.tmp")
@@ -61,6 +65,9 @@ class FrameStats:
         Mean over the steps of the per-step average density error (fraction).
     density_error_max : float
         Largest per-step maximum density error (fraction).
+    density_error_p99 : float
+        Largest per-step 99th percentile of the compression (fraction), the
+        quantity ``[simulation] density_error_p99`` bounds.
     max_speed : float
         Largest particle speed in m/s.
     wall_time : float
@@ -79,6 +86,9 @@ class FrameStats:
         particles with boundary neighbours.
     leaks : int
         Fluid particles inside a solid obstacle at the end of the frame.
+    kept_out : int
+        Times in the frame's steps that a fluid particle reached a solid's
+        surface and was put back outside it (the solids' safety net).
     """
 
     frame: int
@@ -90,11 +100,13 @@ class FrameStats:
     max_speed: float
     wall_time: float
     times: dict[str, float]
+    density_error_p99: float = 0.0
     kinetic_energy: float = 0.0
     flying: int = 0
     near_boundary_error: float = 0.0
     leaks: int = 0
     write_time: float = 0.0
+    kept_out: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become None)."""
@@ -187,14 +199,14 @@ def bake(scene: Scene, out_dir: str | Path, frames: int | None = None,
                        "nothing to resume")
             return BakeResult(out, "complete", int(old.get("particles", 0)),
                               tuple(old.get("frames", [])), (), message)
-        inside = _inside_test(scene)
-        solver = _restored_solver(core, scene, snapshot)
+        obstacles = solids.Solids(scene)
+        solver = _restored_solver(core, scene, obstacles, snapshot)
     else:
-        inside = _inside_test(scene)
-        solver, snapshot, old = _new_solver(core, scene, inside), None, None
+        obstacles = solids.Solids(scene)
+        solver, snapshot, old = _new_solver(core, scene, obstacles), None, None
         out = _prepare_output(out)
     job = _Bake(scene, solver, out, Progress(enabled=progress), cancel or threading.Event(),
-                inside)
+                obstacles)
     if snapshot is not None:
         job.restore(snapshot, old)
     with _sigint_sets(job.stop):
@@ -223,12 +235,12 @@ def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, An
     return snapshot, manifest
 
 
-def _restored_solver(core, scene: Scene, snapshot: state.Snapshot):
+def _restored_solver(core, scene: Scene, obstacles: solids.Solids, snapshot: state.Snapshot):
     """A solver holding the snapshot's arrays in their saved order."""
     if snapshot.ids.shape[0] != scene.particle_count:
         raise WeirError(f"cannot resume: the state holds {snapshot.ids.shape[0]:,} particles "
                         f"and the scene {scene.particle_count:,}")
-    solver = _solver(core, scene, snapshot.pos.T, snapshot.vel.T, snapshot.ids)
+    solver = _solver(core, scene, obstacles, snapshot.pos.T, snapshot.vel.T, snapshot.ids)
     solver.density[:] = snapshot.density
     solver.pressure[:] = snapshot.pressure
     return solver
@@ -243,36 +255,25 @@ def _import_core():
     return core
 
 
-def _new_solver(core, scene: Scene, inside=None):
-    """A solver at the scene's start; refused if fluid starts inside a solid."""
+def _new_solver(core, scene: Scene, obstacles: solids.Solids):
+    """A solver at the scene's start, without the fluid that the scene puts
+    inside its obstacles or closer than r to them (``Solids.carve``)."""
     positions, velocities = scene.fluid_particles()
-    if inside is not None:
-        buried = inside.contains(positions)
-        if buried.any():
-            x, y, z = positions[np.argmax(buried)]
-            raise WeirError(f"{int(buried.sum()):,} fluid particles start inside an obstacle "
-                            f"(one at ({x:.4g}, {y:.4g}, {z:.4g}) m): move or shrink the "
-                            "fluid box or mesh, or move the obstacle")
-    return _solver(core, scene, positions, velocities)
+    keep = obstacles.carve(positions)
+    if not keep.any():
+        raise WeirError(f"all {len(positions):,} fluid particles lie inside the obstacles or "
+                        "closer than particle_radius to them: move the fluid or the obstacles")
+    return _solver(core, scene, obstacles, positions[keep], velocities[keep])
 
 
-def _solver(core, scene: Scene, positions, velocities, ids=None):
+def _solver(core, scene: Scene, obstacles: solids.Solids, positions, velocities, ids=None):
     """A solver of the scene's parameters and obstacles for these particles."""
-    boundary = solids.boundary(scene) if scene.obstacles else None
+    boundary = obstacles.boundary() if scene.obstacles else None
     try:
         return core.Solver(scene.solver_params(), positions, velocities, ids=ids,
                            boundary=boundary)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
-
-
-def _inside_test(scene: Scene):
-    """The leak metric's inside test, or None for a scene without obstacles."""
-    if not scene.obstacles:
-        return None
-    from .boundary import Inside, load_mesh
-
-    return Inside([load_mesh(o, solids.scene_dir(scene)) for o in scene.obstacles])
 
 
 def _prepare_output(out: Path) -> Path:
@@ -316,7 +317,7 @@ class _Bake:
     """The state of one bake: the solver, the frames written, the statistics."""
 
     def __init__(self, scene: Scene, solver, out: Path, progress: Progress,
-                 stop: threading.Event, inside=None):
+                 stop: threading.Event, obstacles: solids.Solids | None = None):
         self.scene, self.solver, self.out = scene, solver, out
         self.progress, self.stop = progress, stop
         p = solver.params
@@ -325,6 +326,7 @@ class _Bake:
         self.stats: list[FrameStats] = []
         self.outputs: dict[str, dict[str, str]] = {}
         self.steps = 0
+        self.first_compression = 0.0
         self.first = 1
         self.resumed: list[dict[str, Any]] = []
         self.hash = state.scene_hash(scene.to_dict())
@@ -332,7 +334,8 @@ class _Bake:
         self.export = ExportSettings(vdb=o.vdb, mesh=o.mesh, mesh_format=o.mesh_format,
                                      particle_radius=scene.simulation.particle_radius,
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
-        self.inside = inside
+        self.inside = obstacles.inside if obstacles is not None else None
+        self.carved = obstacles.carved if obstacles is not None else 0
         self.threads_used: int | None = None
         self.clock = time.perf_counter()
         self.started = _now()
@@ -366,8 +369,10 @@ class _Bake:
 
     def run(self) -> BakeResult:
         verb = f"resuming at frame {self.first}:" if self.first > 1 else "baking"
-        self.progress.line(f"weir: {verb} {self.solver.n:,} particles, {self.total} frames of "
-                           f"{self.scene.steps_per_frame} steps -> {self.out}")
+        carved = (f" ({self.carved:,} inside or against obstacles left out)"
+                  if self.carved and self.first == 1 else "")
+        self.progress.line(f"weir: {verb} {self.solver.n:,} particles{carved}, {self.total} "
+                           f"frames of {self.scene.steps_per_frame} steps -> {self.out}")
         self._write_manifest("running")
         try:
             if self.first == 1 and not self.resumed:
@@ -428,17 +433,27 @@ class _Bake:
             raise SimulationError(f"the solver failed at frame {frame} (step {self.steps}): "
                                   f"{e}") from e
         self.threads_used = st.threads
+        if self.steps == 1:
+            self.first_compression = st.max_density_error
         if not math.isfinite(st.max_speed) or st.max_speed > self.limit:
             raise SimulationError(self._blow_up_message(frame, st.max_speed))
         return st
 
     def _blow_up_message(self, frame: int, speed: float) -> str:
+        """The blow-up and the advice that fits its cause: fluid that starts
+        compressed is pushed apart within a step, the faster the shorter the
+        step, so a lower time step makes that worse."""
         p = self.solver.params
-        return (f"simulation blew up at frame {frame} (step {self.steps}, "
+        what = (f"simulation blew up at frame {frame} (step {self.steps}, "
                 f"t = {self.steps * p.time_step:.4g} s): max speed {speed:.4g} m/s exceeds "
                 f"{self.limit:.4g} m/s allowed by time_step {p.time_step:g} s (half the "
-                f"support radius {p.support_radius:g} m per step); lower time_step, or check "
-                "the initial velocities and viscosity")
+                f"support radius {p.support_radius:g} m per step)")
+        if self.steps <= STARTING_STEPS and self.first_compression > STARTING_COMPRESSION:
+            return (f"{what}; the fluid starts compressed ({100 * self.first_compression:.3g} % "
+                    "in the first step): particles were placed closer than 2 particle_radius "
+                    "to each other (a lower time_step makes this worse); space them 2 "
+                    "particle_radius apart, or set them in from the walls")
+        return f"{what}; lower time_step, or check the initial velocities and viscosity"
 
     def _write_frame(self, frame: int) -> dict[str, str]:
         """Write the frame's particles, VDB and mesh; return what was written."""
@@ -492,6 +507,7 @@ class _Bake:
                         "particle_mass": p.particle_mass, "frame_time": scene.frame_time,
                         "max_speed_allowed": self.limit},
             "particles": self.solver.n,
+            "particles_carved": self.carved,
             "boundary_particles": int(self.solver.boundary_mass.size),
             "steps_per_frame": scene.steps_per_frame,
             "threads_used": self.threads_used,
@@ -517,19 +533,21 @@ def _frame_stats(frame: int, records: list, wall_time: float, leaks: int = 0) ->
         iterations_max=max(iterations),
         density_error_avg=sum(r.avg_density_error for r in records) / len(records),
         density_error_max=max(r.max_density_error for r in records),
+        density_error_p99=max(r.p99_density_error for r in records),
         max_speed=max(r.max_speed for r in records),
         wall_time=wall_time,
         times={ph: sum(r.times.get(ph, 0.0) for r in records) for ph in PHASES},
         kinetic_energy=last.kinetic_energy, flying=last.flying,
         near_boundary_error=sum(r.near_boundary_error for r in records) / len(records),
-        leaks=leaks)
+        leaks=leaks, kept_out=sum(r.kept_out for r in records))
 
 
 class Progress:
     """The progress line on stderr: redrawn in place on a terminal, else one line per frame.
 
     It shows the frame, solver steps per second, the mean PCISPH iterations
-    per step, the density error (average and maximum, percent), the time the
+    per step, the density error (average and 99th percentile over the frame,
+    percent: what the solver bounds; the maximum is in the manifest), the time the
     frame's files took to write (particles, VDB, mesh) and the ETA.
 
     Parameters
@@ -562,7 +580,7 @@ class Progress:
         eta = (steps_total - steps_done) / rate if rate > 0 else 0.0
         text = (f"frame {stats.frame}/{frames} | {rate:.1f} steps/s | "
                 f"iter {stats.iterations_mean:.1f} | err {100 * stats.density_error_avg:.2f}% avg "
-                f"{100 * stats.density_error_max:.2f}% max | ETA {_clock(eta)} | "
+                f"{100 * stats.density_error_p99:.2f}% p99 | ETA {_clock(eta)} | "
                 f"write {export_time:.2f} s")
         if self.tty:
             text = text[: shutil.get_terminal_size().columns - 1]

@@ -37,7 +37,7 @@ import math
 import os
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     import trimesh
 
 #: Bump when a sampler changes, so that cached samplings are not reused.
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 #: Sampling modes of ``sample_surface``.
 SAMPLING_MODES = ("even", "vertices", "random")
 #: Environment variable naming the cache folder.
@@ -82,7 +82,7 @@ _PROJECT_K = 2
 _FACING = -0.5
 # "random": density 4**g with g in [-1, 1]; modulation wavelength as a fraction
 # of the bounding-box diagonal.
-_RANDOM_STRETCH = 2.0 ** 0.5  # local spacing from 1/sqrt(2) to sqrt(2) times the nominal
+_RANDOM_STRETCH = 2.0 ** 0.5  # local spacing from 1/2 to 1 times the nominal
 _RANDOM_WAVELENGTH = 0.5
 _RANDOM_WAVES = 2
 # Inside test: elements (points x faces) per winding-number chunk.
@@ -325,7 +325,7 @@ def _facing_pairs(points: np.ndarray, normals: np.ndarray, radius: float) -> np.
     return pairs[facing]
 
 
-def _independent_set(count: int, pairs: np.ndarray, priority: np.ndarray) -> np.ndarray:
+def independent_set(count: int, pairs: np.ndarray, priority: np.ndarray) -> np.ndarray:
     """Greedy maximal independent set of a graph, in parallel rounds.
 
     A node joins when it has the lowest priority among its undecided
@@ -434,7 +434,7 @@ def _even_samples(mesh: "trimesh.Trimesh", spacing: float,
     candidates = max(int(math.ceil(_CANDIDATES_PER_DISK * area / disk ** 2)), 16)
     points, faces = _surface_points(mesh, candidates, rng)
     pairs = _facing_pairs(points, face_normals[faces], disk)
-    chosen = _independent_set(len(points), pairs, rng.permutation(len(points)))
+    chosen = independent_set(len(points), pairs, rng.permutation(len(points)))
     target = max(int(round(HEX * area / spacing ** 2)), 1)
     if len(chosen) > target:
         chosen = rng.choice(chosen, target, replace=False)
@@ -447,29 +447,36 @@ def _even_samples(mesh: "trimesh.Trimesh", spacing: float,
     return np.ascontiguousarray(x), np.ascontiguousarray(face_normals[x_faces])
 
 
-def _relax(x: np.ndarray, x_faces: np.ndarray, face_normals: np.ndarray, spacing: float,
-           project: _Projector) -> tuple[np.ndarray, np.ndarray]:
+def _relax(x: np.ndarray, x_faces: np.ndarray, face_normals: np.ndarray,
+           spacing: float | np.ndarray, project: _Projector,
+           local: "Callable[[np.ndarray], np.ndarray] | None" = None) -> tuple[np.ndarray, np.ndarray]:
     """Short-range repulsion in the tangent planes, projected back onto the mesh.
 
     Samples pushed over a convex edge stop on it, so sharp edges end up
     carrying a row of samples: in straight-line distance, which is what the
-    SPH kernels see, that is the even sampling there.
+    SPH kernels see, that is the even sampling there. ``local``, if given,
+    maps positions to each sample's own target spacing (a varying density);
+    ``spacing`` is then its largest value.
     """
-    reach = _REACH * spacing
+    reach_max = _REACH * float(np.max(spacing))
     velocity = np.zeros_like(x)
     n = len(x)
     for _ in range(_RELAX):
+        s = local(x) if local is not None else np.full(n, float(spacing))
         normals = face_normals[x_faces]
-        pairs = _facing_pairs(x, normals, reach)
+        pairs = _facing_pairs(x, normals, reach_max)
+        reach = _REACH * 0.5 * (s[pairs[:, 0]] + s[pairs[:, 1]])
         offset = x[pairs[:, 0]] - x[pairs[:, 1]]
-        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-9 * spacing)
+        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-9 * reach)
+        near = distance < reach
+        pairs, offset, distance, reach = pairs[near], offset[near], distance[near], reach[near]
         push = offset * ((1.0 - distance / reach) ** 3 / distance)[:, None]
         force = np.stack([np.bincount(pairs[:, 0], push[:, c], n)
                           - np.bincount(pairs[:, 1], push[:, c], n) for c in range(3)], axis=1)
-        velocity = _MOMENTUM * velocity + _GAIN * spacing * force
+        velocity = _MOMENTUM * velocity + _GAIN * s[:, None] * force
         velocity -= np.einsum("ij,ij->i", velocity, normals)[:, None] * normals
         length = np.linalg.norm(velocity, axis=1)
-        velocity *= np.minimum(1.0, _MAX_STEP * spacing / np.maximum(length, 1e-300))[:, None]
+        velocity *= np.minimum(1.0, _MAX_STEP * s / np.maximum(length, 1e-300))[:, None]
         x, x_faces = project(x + velocity, x_faces)
     return x, x_faces
 
@@ -493,13 +500,17 @@ def _random_samples(mesh: "trimesh.Trimesh", spacing: float,
                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Irregular on purpose, as in the paper's Figures 3-4, but without holes.
 
-    Blue noise whose local spacing is ``spacing * _RANDOM_STRETCH ** g(x)``,
+    Blue noise whose local spacing is ``spacing * _RANDOM_STRETCH ** (g(x) - 1)``,
     g a smooth random field normalised to [-1, 1]: the density varies
-    ``_RANDOM_STRETCH ** 4`` = 4-fold over the surface. Candidates are drawn
+    ``_RANDOM_STRETCH ** 4`` = 4-fold over the surface, and is nowhere lower
+    than the nominal spacing's. Candidates are drawn
     at four times the local target density and thinned greedily so that no
-    two samples are closer than 0.8 local spacings. Plain random (Poisson)
-    points would leave holes wider than a fluid particle, which no boundary
-    force closes (measured: 131 fluid particles inside the CBD letters).
+    two samples are closer than 0.8 local spacings, then relaxed as "even"
+    is, at the local spacing. Plain random (Poisson) points would leave holes
+    wider than a fluid particle, which no boundary force closes (measured:
+    131 fluid particles inside the CBD letters); the thinning alone left
+    holes up to 1.6 local spacings, through which the paper's method let
+    fluid into a sphere.
     """
     from scipy.spatial import cKDTree
 
@@ -513,20 +524,20 @@ def _random_samples(mesh: "trimesh.Trimesh", spacing: float,
     def field(p: np.ndarray) -> np.ndarray:
         return np.cos(wave_number * p @ directions.T + phases).sum(axis=1)
 
-    probe, _ = _surface_points(mesh, max(4 * target, 4096), rng)
+    probe, probe_faces = _surface_points(mesh, max(4 * target, 4096), rng)
     probe_field = field(probe)
     low, high = probe_field.min(), probe_field.max()
 
     def local_spacing(p: np.ndarray) -> np.ndarray:
         g = np.clip(2.0 * (field(p) - low) / max(high - low, 1e-300) - 1.0, -1.0, 1.0)
-        return spacing * _RANDOM_STRETCH ** g
+        return spacing * _RANDOM_STRETCH ** (g - 1.0)
 
     # Candidates with density 4 / s(x)^2: uniform points at the densest
     # level, kept with probability (s_min / s(x))^2.
-    densest = 4.0 * float(mesh.area) / (spacing / _RANDOM_STRETCH) ** 2
+    densest = 4.0 * float(mesh.area) / (spacing / _RANDOM_STRETCH ** 2) ** 2
     points, faces = _surface_points(mesh, int(densest) + 1, rng)
     local = local_spacing(points)
-    keep = rng.random(len(points)) < (spacing / _RANDOM_STRETCH / local) ** 2
+    keep = rng.random(len(points)) < (spacing / _RANDOM_STRETCH ** 2 / local) ** 2
     points, faces, local = points[keep], faces[keep], local[keep]
     tree = cKDTree(points)
     near = tree.query_ball_point(points, 0.8 * local, return_sorted=False)
@@ -536,9 +547,14 @@ def _random_samples(mesh: "trimesh.Trimesh", spacing: float,
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     normals = mesh.face_normals[faces]
     facing = np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]) > _FACING
-    chosen = _independent_set(len(points), pairs[facing], rng.random(len(points)))
-    return (np.ascontiguousarray(points[chosen]),
-            np.ascontiguousarray(normals[chosen]))
+    chosen = independent_set(len(points), pairs[facing], rng.random(len(points)))
+    # Relaxed with the same repulsion as "even", at the local spacing: the
+    # density still varies 4-fold, but without the holes the thinning leaves.
+    references = int(math.ceil(_REFERENCES * float(mesh.area) / (spacing / _RANDOM_STRETCH ** 2) ** 2))
+    project = _Projector(mesh, probe[:references], probe_faces[:references])
+    x, x_faces = _relax(points[chosen], faces[chosen], mesh.face_normals,
+                        spacing, project, local_spacing)
+    return np.ascontiguousarray(x), np.ascontiguousarray(mesh.face_normals[x_faces])
 
 
 # All obstacles, with the cache.

@@ -376,7 +376,7 @@ def _parameters(scene: Scene, runs: list[Run]) -> list[str]:
         ("Frames", f"{sim.frames} at {sim.fps:g} fps ({total:.3g} s simulated)"),
         ("PCISPH", f"density error threshold {100 * sim.density_error:g} %, "
                    f"{sim.min_iterations}-{sim.max_iterations} iterations per step"),
-        ("Corrected kernel (nie)", "on" if sim.corrected_kernel else "off"),
+        ("Free surface", sim.free_surface),
         ("Surface tension", f"{sim.surface_tension:g}"),
         ("Friction (ihmsen)", f"{sim.friction:g}"),
         ("Threads", f"{sim.threads} requested (0 = all cores), "

@@ -27,6 +27,7 @@ from typing import Any, Callable, NoReturn
 import numpy as np
 
 from .errors import WeirError
+from .methods import FREE_SURFACE
 from .methods import NAMES as METHOD_NAMES
 from .shapes import DEFAULT_TEXT, SHAPES
 
@@ -42,7 +43,13 @@ SEED_BYTES_PER_PARTICLE = 48
 RESOLUTION = "resolution"
 #: ``[simulation]`` keys that ``solver_params`` passes on once ``SolverParams``
 #: has them (the boundary methods are being added to the core).
-BOUNDARY_SOLVER_KEYS = ("method", "corrected_kernel", "surface_tension", "friction")
+BOUNDARY_SOLVER_KEYS = ("method", "free_surface", "surface_tension", "friction")
+#: Keys that were replaced, and what to write instead.
+REPLACED_KEYS = {
+    "clamp_pressure": 'free_surface = "clamp" (or the default "corrected_kernel", with which '
+                      "the clamp never acted)",
+    "corrected_kernel": 'free_surface = "corrected_kernel" (the default), "clamp" or "none"',
+}
 
 
 class SceneError(WeirError):
@@ -173,15 +180,16 @@ class Simulation:
         OpenMP threads, 0 = all cores.
     gravity : tuple of 3 float
         Acceleration in m/s^2 (Z up).
-    clamp_pressure : bool
-        Keep pressures >= 0 (prevents clumping at the free surface).
     method : str
         Boundary method for solids, one of ``weir.methods.NAMES``: "nie"
         (the paper's weighted boundary particles) or "ihmsen" (the Ihmsen et
         al. 2010 baseline).
-    corrected_kernel : bool
-        Use the paper's corrected kernel, eqs. (10)-(11), against negative
-        pressure at the free surface.
+    free_surface : str
+        What keeps the free surface from clumping: "corrected_kernel" (the
+        paper's eqs. (10)-(11)), "clamp" (pressures kept >= 0) or "none".
+    density_error_p99 : float
+        PCISPH also corrects until 99 % of the particles are compressed by
+        less than this fraction of rho0.
     surface_tension : float
         Becker & Teschner 2007 cohesion coefficient kappa, >= 0 (0 = none),
         in the units of ``weir.core.SolverParams.surface_tension``.
@@ -195,13 +203,13 @@ class Simulation:
     fps: float = _key(_number, 25.0, _positive)
     frames: int = _key(_integer, 50, _at_least(1))
     density_error: float = _key(_number, 0.01, _open_interval(0, 1))
+    density_error_p99: float = _key(_number, 0.01, _open_interval(0, 1))
     min_iterations: int = _key(_integer, 3, _at_least(1))
     max_iterations: int = _key(_integer, 50, _at_least(1))
     threads: int = _key(_integer, 0, _at_least(0))
     gravity: tuple[float, float, float] = _key(_vec3, (0.0, 0.0, -9.81))
-    clamp_pressure: bool = _key(_boolean, True)
     method: str = _key(_string, METHOD_NAMES[0], _one_of(*METHOD_NAMES))
-    corrected_kernel: bool = _key(_boolean, True)
+    free_surface: str = _key(_string, FREE_SURFACE[0], _one_of(*FREE_SURFACE))
     surface_tension: float = _key(_number, 0.0, _at_least(0))
     friction: float = _key(_number, 0.0, _closed_interval(0, 1))
 
@@ -427,7 +435,7 @@ class Scene:
 
     def box_counts(self) -> list[tuple[int, int, int]]:
         """Lattice size (nx, ny, nz) of each fluid box."""
-        return [_lattice_shape(b, self.spacing) for b in self.fluid_boxes]
+        return [_lattice_shape(b, self.spacing, self.container) for b in self.fluid_boxes]
 
     def mesh_fills(self) -> list[np.ndarray]:
         """Lattice indices (n_i, 3) of each fluid mesh's particles (``weir.fill``),
@@ -465,7 +473,7 @@ class Scene:
         positions, velocities = [], []
         for box, shape in zip(self.fluid_boxes, self.box_counts()):
             index = np.indices(shape, dtype=np.float64).reshape(3, -1).T
-            positions.append(np.asarray(box.min) + r + index * d)
+            positions.append(_clipped(box, self.container)[0] + r + index * d)
             velocities.append(np.broadcast_to(np.asarray(box.velocity), index.shape))
         origin = np.asarray(self.container.min) + r
         for mesh, index in zip(self.fluid_meshes, self.mesh_fills()):
@@ -493,8 +501,8 @@ class Scene:
             rest_density=fluid.rest_density, viscosity=fluid.viscosity,
             density_error=sim.density_error, min_iterations=sim.min_iterations,
             max_iterations=sim.max_iterations, gravity=sim.gravity,
-            threads=sim.threads, clamp_pressure=sim.clamp_pressure, mass=fluid.mass or None,
-            **boundary)
+            threads=sim.threads, mass=fluid.mass or None,
+            density_error_p99=sim.density_error_p99, **boundary)
 
     def check_memory(self, threads: int | None = None) -> None:
         """Refuse, before anything is allocated, a scene larger than free memory.
@@ -719,6 +727,8 @@ def _parse_table(data: Any, cls: type, label: str, path: Path | None):
         _fail(path, f"{label} must be a table")
     fields = _fields(cls)
     for key in data:
+        if key in REPLACED_KEYS and key not in fields:
+            _fail(path, f"{label} {key} is no longer a key: use {REPLACED_KEYS[key]}")
         if key not in fields:
             _fail(path, f"{label} unknown key '{key}'" + _suggest(key, list(fields)))
     values = {}
@@ -806,18 +816,43 @@ def _fill(scene: Scene, fluid: FluidMesh, index: int) -> tuple[np.ndarray, np.nd
     """A fluid mesh's lattice indices and bounds, or a SceneError naming it."""
     from .fill import fill_mesh
 
+    c, r, d = scene.container, scene.simulation.particle_radius, scene.spacing
     try:
-        return fill_mesh(fluid.mesh, fluid.scale, fluid.rotation, fluid.translation,
-                         np.asarray(scene.container.min) + scene.simulation.particle_radius,
-                         scene.spacing)
+        lattice, bounds = fill_mesh(fluid.mesh, fluid.scale, fluid.rotation, fluid.translation,
+                                    np.asarray(c.min) + r, d)
     except WeirError as e:
         _fail(scene.path, f"{_label('fluid_mesh', index)} mesh {_show(fluid.mesh)}: "
               + str(e).removeprefix(f"mesh file {fluid.mesh}: "))
+    # A lattice point on a face of the mesh counts as inside: one on a face
+    # that lies on a wall would start on the wall. None may lie closer than
+    # r to the walls.
+    points = np.asarray(c.min) + r + lattice * d
+    tol = bound_tolerance(c.min, c.max)
+    inner = np.all((points >= np.asarray(c.min) + r - tol)
+                   & (points <= np.asarray(c.max) - r + tol), axis=1)
+    return (lattice if inner.all() else lattice[inner]), bounds
 
 
-def _lattice_shape(box: FluidBox, spacing: float) -> tuple[int, int, int]:
-    return tuple(max(int(math.floor((hi - lo) / spacing + LATTICE_EPS)), 0)
-                 for lo, hi in zip(box.min, box.max))
+def bound_tolerance(*values: Any) -> float:
+    """A length in m below which two coordinates are the same point: 64 times
+    the float32 rounding of the largest of them (Blender writes float32), at
+    least that of 1 m."""
+    scale = max([1.0] + [abs(float(v)) for v in np.ravel(values)])
+    return 64.0 * float(np.finfo(np.float32).eps) * scale
+
+
+def _clipped(box: FluidBox, container: Container) -> tuple[np.ndarray, np.ndarray]:
+    """A fluid box's corners, clipped to the container: a box that reaches
+    past it by rounding only (a float32 0.800000012 for 0.8) fills up to it."""
+    return (np.maximum(np.asarray(box.min, dtype=np.float64), container.min),
+            np.minimum(np.asarray(box.max, dtype=np.float64), container.max))
+
+
+def _lattice_shape(box: FluidBox, spacing: float, container: Container) -> tuple[int, int, int]:
+    lo, hi = _clipped(box, container)
+    tol = bound_tolerance(container.min, container.max)
+    return tuple(max(int(math.floor((h - l + tol) / spacing + LATTICE_EPS)), 0)
+                 for l, h in zip(lo, hi))
 
 
 # Checks across keys, run in order on a parsed scene.
@@ -861,7 +896,9 @@ def _check_boxes(scene: Scene) -> None:
         if _bad_axes(box.min, box.max):
             _fail(scene.path, f"{label} min = {_show(box.min)} must be below max = "
                   f"{_show(box.max)} on every axis (not on {_bad_axes(box.min, box.max)})")
-        outside = [k for k in range(3) if box.min[k] < c.min[k] or box.max[k] > c.max[k]]
+        tol = bound_tolerance(c.min, c.max)
+        outside = [k for k in range(3)
+                   if box.min[k] < c.min[k] - tol or box.max[k] > c.max[k] + tol]
         if outside:
             _fail(scene.path, f"{label} (min {_show(box.min)}, max {_show(box.max)}) is not "
                   f"inside the container (min {_show(c.min)}, max {_show(c.max)}) along "
@@ -873,15 +910,16 @@ def _check_boxes(scene: Scene) -> None:
                       f"{d:.4g} m): it holds no particles")
 
 
-def _overlap(a: FluidBox, b: FluidBox) -> bool:
-    return all(a.min[k] < b.max[k] and b.min[k] < a.max[k] for k in range(3))
+def _overlap(a: FluidBox, b: FluidBox, tol: float = 0.0) -> bool:
+    return all(a.min[k] < b.max[k] - tol and b.min[k] < a.max[k] - tol for k in range(3))
 
 
 def _check_overlaps(scene: Scene) -> None:
     boxes = scene.fluid_boxes
     for i in range(len(boxes)):
         for j in range(i + 1, len(boxes)):
-            if _overlap(boxes[i], boxes[j]):
+            if _overlap(boxes[i], boxes[j], bound_tolerance(scene.container.min,
+                                                            scene.container.max)):
                 _fail(scene.path, f"{_label('fluid_box', i + 1)} and {_label('fluid_box', j + 1)} "
                       "overlap: fluid boxes must not share volume")
 
@@ -895,7 +933,7 @@ def _check_fluid_meshes(scene: Scene) -> None:
     for i, fluid in enumerate(scene.fluid_meshes, 1):
         label = _label("fluid_mesh", i)
         index, bounds = _fill(scene, fluid, i)
-        tolerance = 1e-9 * max(c.max[k] - c.min[k] for k in range(3))
+        tolerance = bound_tolerance(c.min, c.max)
         outside = [k for k in range(3) if bounds[0][k] < c.min[k] - tolerance
                    or bounds[1][k] > c.max[k] + tolerance]
         if outside:

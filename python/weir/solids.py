@@ -1,13 +1,27 @@
-"""A scene's obstacles as the core's boundary particles.
+"""A scene's obstacles as the core's boundary particles, and the fluid they displace.
 
-Each obstacle is sampled (``weir.boundary``, cached) at its own spacing;
-samples farther than one support radius outside the container are left out.
-Those facing a container wall across a gap narrower than a particle (2r),
-like the bottom of a solid standing on the floor, keep their place in the
-density and the pressure force but get a zero normal, which takes them out
-of the baseline's direct forcing: their normals point into the floor, and
-projecting fluid along them blew the CBD scene up (dropping them instead
-opened a slot under the letters' edges).
+Each obstacle is sampled on its surface (``weir.boundary``, cached) at its
+own spacing, then prepared for the core:
+
+- Samples outside the container, and those on faces that rest against a
+  container wall (facing it across a gap narrower than a particle, 2r, such
+  as the bottom of a solid standing on the floor), are left out: the wall
+  weights already stand for the fluid beyond the wall (the core counts the
+  walls in the boundary masses where solids meet them, boundary_nie.c).
+- The samples move r into the solid along their normals, less where the
+  solid is thinner than 2r (half its thickness there). A boundary particle
+  stands for the first layer of missing fluid; as the container's wall
+  samples lie r behind its faces, so fluid resting against a solid face has
+  its centres r from the face and 2r from the boundary particles, the rest
+  spacing. Fluid flush with a solid then starts at rest.
+- An obstacle left with no samples, or whose samples leave a point of its
+  surface farther than 0.75 fluid spacings from all of them (too coarse a
+  "vertices" sampling, a thin plate sampled at its corners), is refused,
+  with its name and the fix, before anything is baked.
+
+Fluid that a scene places inside an obstacle, or closer than r to its
+surface, is removed before the bake starts (``Solids.carve``): a tank filled
+around a rock holds water around the rock.
 """
 from __future__ import annotations
 
@@ -16,7 +30,25 @@ from typing import Any
 
 import numpy as np
 
-from .boundary import sample_obstacle
+from .boundary import Inside, load_mesh, sample_obstacle
+from .errors import WeirError
+from .scene import bound_tolerance
+
+#: An obstacle's samples must come within this many fluid spacings d of
+#: every point of its surface (inside the container): the even sampling at
+#: its default spacing comes within about 0.55 d; a sampled plane whose
+#: samples are 1.1 d apart (0.8 d from the points between them) let fluid
+#: through under 0.2 m of water.
+MAX_HOLE = 0.75
+#: Surface points per d^2 of the coverage test.
+COVERAGE_POINTS = 24.0
+#: Spacing of the surface points that measure a fluid particle's distance to
+#: a solid when carving, in particle radii.
+CARVE_SPACING = 0.5
+
+
+class SolidError(WeirError):
+    """An obstacle that cannot hold fluid; the message names it and the fix."""
 
 
 def scene_dir(scene: Any) -> Path:
@@ -24,27 +56,268 @@ def scene_dir(scene: Any) -> Path:
     return scene.path.resolve().parent if scene.path else Path.cwd()
 
 
-def boundary(scene: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The boundary particles of a scene's obstacles, for ``weir.core.Solver``.
+class Solids:
+    """The obstacles of a scene, prepared for one bake.
 
-    Returns
-    -------
-    points, normals : (nb, 3) float64 arrays, m and unit
-    spacing : (nb,) float64 array, m
-        The nominal spacing of each particle's obstacle sampling.
+    Parameters
+    ----------
+    scene : weir.scene.Scene
     """
-    points, normals, spacing = [np.empty((0, 3))], [np.empty((0, 3))], [np.empty(0)]
-    for obstacle in scene.obstacles:
-        s = scene.boundary_spacing(obstacle)
-        p, n = sample_obstacle(obstacle, scene_dir(scene), s)
-        points.append(p)
-        normals.append(n)
-        spacing.append(np.full(len(p), s))
-    points, normals, spacing = map(np.concatenate, (points, normals, spacing))
-    r = scene.simulation.particle_radius
-    lo, hi = np.asarray(scene.container.min), np.asarray(scene.container.max)
-    keep = np.all((points >= lo - 4 * r) & (points <= hi + 4 * r), axis=1)
-    against_min = (points - lo < 2 * r) & (normals < -0.5)
-    against_max = (hi - points < 2 * r) & (normals > 0.5)
-    normals = np.where(np.any(against_min | against_max, axis=1)[:, None], 0.0, normals)
-    return points[keep], normals[keep], spacing[keep]
+
+    def __init__(self, scene: Any):
+        self.scene = scene
+        self.dir = scene_dir(scene)
+        self.r = float(scene.simulation.particle_radius)
+        self.lo = np.asarray(scene.container.min, dtype=np.float64)
+        self.hi = np.asarray(scene.container.max, dtype=np.float64)
+        self.tol = bound_tolerance(self.lo, self.hi)
+        self._meshes: list | None = None
+        self._inside: Inside | None = None
+        #: Fluid particles the last ``carve`` left out.
+        self.carved = 0
+
+    @property
+    def meshes(self) -> list:
+        """The obstacles' surfaces in world coordinates (loaded once)."""
+        if self._meshes is None:
+            self._meshes = [load_mesh(o, self.dir) for o in self.scene.obstacles]
+        return self._meshes
+
+    @property
+    def inside(self) -> Inside | None:
+        """The inside test of the union of the obstacles, None without any."""
+        if self._inside is None and self.scene.obstacles:
+            self._inside = Inside(self.meshes)
+        return self._inside
+
+    def name(self, index: int) -> str:
+        """How messages name obstacle ``index`` (0-based)."""
+        o = self.scene.obstacles[index]
+        what = f"shape {o.shape!r}" if getattr(o, "shape", None) else f"mesh {str(o.mesh)!r}"
+        where = f"{self.scene.path}: " if self.scene.path else ""
+        return f"{where}[[obstacle]] #{index + 1} ({what})"
+
+    def boundary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The boundary particles of all obstacles, for ``weir.core.Solver``.
+
+        Returns
+        -------
+        points, normals : (nb, 3) float64 arrays, m and unit
+        spacing : (nb,) float64 array, m
+            The nominal spacing of each particle's obstacle sampling.
+
+        Raises
+        ------
+        SolidError
+            An obstacle has no boundary particles inside the container, or
+            holes in its sampling wider than the fluid spacing.
+        """
+        parts = [self._prepared(i) for i in range(len(self.scene.obstacles))]
+        if not parts:
+            return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
+        points, normals, spacing = (np.concatenate(a) for a in zip(*parts))
+        return points, normals, spacing
+
+    def _prepared(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        obstacle = self.scene.obstacles[index]
+        s = self.scene.boundary_spacing(obstacle)
+        raw, normals = sample_obstacle(obstacle, self.dir, s)
+        points, normals = self._on_reachable_faces(index, raw, normals)
+        if len(points) == 0:
+            raise SolidError(f"{self.name(index)} has no boundary particles inside the "
+                             "container: it lies outside the container or against its walls, "
+                             "or is smaller than its spacing; move it inside or remove it")
+        # samples against a wall still cover its surface there: the wall does
+        self._check_coverage(index, raw, s)
+        points, keep, stretch = self._inward(index, points, normals)
+        return points[keep], normals[keep], s * stretch[keep]
+
+    def _on_reachable_faces(self, index: int, points: np.ndarray,
+                            normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The samples that fluid can reach (``_reachable``), and those of the
+        others that lie on the edge of a reachable face, with its normal: the
+        samples along the foot of a solid standing on the floor."""
+        keep = self._reachable(points, normals)
+        if keep.all() or not keep.any():
+            return points[keep], normals[keep]
+        mesh = self.meshes[index]
+        faces = self._reachable(mesh.triangles_center, mesh.face_normals)
+        rest = np.flatnonzero(~keep)
+        c, n = _ClosestPoints(mesh, self.r, faces)(points[rest])
+        edge = np.linalg.norm(c - points[rest], axis=1) < 1e-3 * self.r
+        normals = normals.copy()
+        normals[rest[edge]] = n[edge]
+        keep[rest[edge]] = True
+        keep &= np.all((points >= self.lo - self.tol) & (points <= self.hi + self.tol), axis=1)
+        return points[keep], normals[keep]
+
+    def _reachable(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Samples inside the container and not facing a wall across less than 2r."""
+        t, gap = self.tol, 2.0 * self.r
+        inside = np.all((points >= self.lo - t) & (points <= self.hi + t), axis=1)
+        against = ((points - self.lo < gap) & (normals < -0.5)) | (
+            (self.hi - points < gap) & (normals > 0.5))
+        return inside & ~np.any(against, axis=1)
+
+    def _inward(self, index: int, points: np.ndarray,
+                normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples moved into their solid: r along their normals, or half
+        the solid's thickness behind them where that is less (a thin plate).
+
+        A sample within r of a convex edge (faces more than 60 degrees
+        apart) then lies closer than its depth to the other face (the strip
+        it sampled is not part of the inner surface): it is left out. On a curved surface the inner surface is
+        smaller (convex) or larger (concave) than the outer one; each
+        sample's spacing is scaled by how far its neighbours moved together
+        or apart, so that it still tells the area the sample stands for, and
+        on a part thinner than 2r by how close the other face came (the
+        baseline's masses follow the spacing; eq. (5) sees all this itself).
+
+        Returns the moved points, which to keep, and their spacing factors.
+        """
+        from scipy.spatial import cKDTree
+
+        depth = self._depths(points, normals)
+        moved = points - depth[:, None] * normals
+        mesh = self.meshes[index]
+        faces = self._reachable(mesh.triangles_center, mesh.face_normals)
+        c, n = _ClosestPoints(mesh, self.r, faces)(moved)
+        away = moved - c
+        gap = np.linalg.norm(away, axis=1)
+        inside = np.einsum("ij,ij->i", away, n) <= 0
+        # a face at an edge (over 60 degrees from the sample's own), not a
+        # facet of a curved surface meshed coarsely
+        other = np.einsum("ij,ij->i", n, normals) < 0.5
+        keep = ~(inside & other & (gap < depth * (1.0 - 1e-3)))
+        stretch = np.ones(len(points))
+        k = min(7, len(points))
+        if k > 1:
+            _, near = cKDTree(points).query(points, k=k)
+            near = near[:, 1:]
+            before = np.linalg.norm(points[near] - points[:, None], axis=2).mean(axis=1)
+            after = np.linalg.norm(moved[near] - moved[:, None], axis=2).mean(axis=1)
+            stretch = np.clip(after / np.maximum(before, 1e-300), 0.25, 4.0)
+        # Where the two faces of a part thinner than 2r meet in one plane,
+        # each stands for half the fluid at t = 0 and all of it at t = 2r.
+        stretch *= np.sqrt(0.5 * (1.0 + depth / self.r))
+        return moved, keep, stretch
+
+    def _depths(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """r, or half the distance to the sample across the solid where less."""
+        from scipy.spatial import cKDTree
+
+        depth = np.full(len(points), self.r)
+        if len(points) < 2:
+            return depth
+        pairs = cKDTree(points).query_pairs(2.0 * self.r, output_type="ndarray")
+        if len(pairs) == 0:
+            return depth
+        a, b = pairs[:, 0], pairs[:, 1]
+        facing = np.einsum("ij,ij->i", normals[a], normals[b]) < -0.5
+        a, b = a[facing], b[facing]
+        for i, j in ((a, b), (b, a)):  # j behind i, across the solid
+            across = np.einsum("ij,ij->i", normals[i], points[i] - points[j])
+            behind = across > 0
+            np.minimum.at(depth, i[behind], 0.5 * across[behind])
+        return depth
+
+    def _check_coverage(self, index: int, points: np.ndarray, spacing: float) -> None:
+        """Refuse samples farther than MAX_HOLE d from some point of the surface."""
+        from scipy.spatial import cKDTree
+
+        mesh = self.meshes[index]
+        d = 2.0 * self.r
+        count = int(min(max(COVERAGE_POINTS * float(mesh.area) / d ** 2, 64), 2_000_000))
+        probe, faces = _surface_points(mesh, count, seed=index)
+        keep = self._reachable(probe, mesh.face_normals[faces])
+        if not keep.any():
+            return
+        gap, _ = cKDTree(points).query(probe[keep])
+        worst = float(gap.max())
+        if worst > MAX_HOLE * d:
+            x, y, z = probe[keep][int(np.argmax(gap))]
+            mode = getattr(self.scene.obstacles[index], "sampling", "even")
+            raise SolidError(
+                f"{self.name(index)}: its {mode!r} sampling leaves the surface point "
+                f"({x:.3g}, {y:.3g}, {z:.3g}) m {worst:.3g} m from the nearest boundary "
+                f"particle, more than {MAX_HOLE:g} of the fluid spacing ({MAX_HOLE * d:.3g} m), "
+                "so fluid would pass through there; use sampling = \"even\" or a lower spacing "
+                f"(now {spacing:.3g} m)" + (", or a finer mesh" if mode == "vertices" else ""))
+
+    def carve(self, positions: np.ndarray) -> np.ndarray:
+        """Which fluid particles stay: not inside an obstacle, nor closer than r
+        to its surface.
+
+        Parameters
+        ----------
+        positions : (n, 3) float array, m
+
+        Returns
+        -------
+        (n,) bool array
+        """
+        from scipy.spatial import cKDTree
+
+        keep = np.ones(len(positions), dtype=bool)
+        if not self.scene.obstacles:
+            return keep
+        keep &= ~self.inside.contains(positions)
+        for index, mesh in enumerate(self.meshes):
+            lo, hi = mesh.bounds[0] - self.r, mesh.bounds[1] + self.r
+            near = np.flatnonzero(keep & np.all((positions >= lo) & (positions <= hi), axis=1))
+            if len(near) == 0:
+                continue
+            step = CARVE_SPACING * self.r
+            count = int(min(max(2.0 * float(mesh.area) / step ** 2, 64), 4_000_000))
+            surface, _ = _surface_points(mesh, count, seed=1000 + index)
+            gap, _ = cKDTree(surface).query(positions[near], distance_upper_bound=self.r)
+            keep[near[gap < self.r - self.tol]] = False
+        self.carved = int((~keep).sum())
+        return keep
+
+
+class _ClosestPoints:
+    """Closest points on some faces of a mesh (a bool mask), and the normals
+    of those faces, for points within about ``reach`` of them: the exact
+    closest point on the faces of the nearest few of a dense set of points
+    on those faces."""
+
+    K = 6
+
+    def __init__(self, mesh: Any, reach: float, faces: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.mesh = mesh
+        count = int(min(max(4.0 * float(mesh.area) / (0.5 * reach) ** 2, 64), 4_000_000))
+        refs, on = _surface_points(mesh, count, seed=7)
+        refs = np.concatenate([refs, mesh.triangles_center])
+        on = np.concatenate([on, np.arange(len(mesh.faces))])
+        use = faces[on]
+        if not use.any():  # nothing to keep clear of: every point is its own closest
+            use = np.ones(len(on), dtype=bool)
+        self.faces = on[use]
+        self.tree = cKDTree(refs[use])
+
+    def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from trimesh.triangles import closest_point
+
+        k = min(self.K, len(self.faces))
+        _, near = self.tree.query(points, k=k)
+        candidates = self.faces[np.asarray(near).reshape(len(points), k)]
+        c = closest_point(self.mesh.triangles[candidates.ravel()], np.repeat(points, k, axis=0))
+        c = c.reshape(len(points), k, 3)
+        gap = np.einsum("pkj,pkj->pk", c - points[:, None], c - points[:, None])
+        best = np.argmin(gap, axis=1)
+        rows = np.arange(len(points))
+        return c[rows, best], self.mesh.face_normals[candidates[rows, best]]
+
+
+def _surface_points(mesh: Any, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` area-uniform points on a mesh (stratified by face), and their faces."""
+    rng = np.random.default_rng(seed)
+    area = mesh.area_faces
+    per_face = np.floor(area / area.sum() * count + rng.random(len(area))).astype(np.int64)
+    faces = np.repeat(np.arange(len(area)), per_face)
+    root_u, v = np.sqrt(rng.random(len(faces))), rng.random(len(faces))
+    weights = np.stack([1.0 - root_u, root_u * (1.0 - v), root_u * v], axis=1)
+    return np.einsum("ij,ijk->ik", weights, mesh.triangles[faces]), faces
