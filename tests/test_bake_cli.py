@@ -159,7 +159,7 @@ def test_progress_is_one_line_per_frame_without_a_tty(scene_dict, write_scene, t
     lines = err.splitlines()
     assert lines[0].startswith(f"weir: baking {SMALL_SCENE_PARTICLES} particles, 3 frames")
     assert [line.split(" |")[0] for line in lines[1:4]] == ["frame 1/3", "frame 2/3", "frame 3/3"]
-    for part in ("steps/s", "| iter 3.", "| err ", "% avg ", "% max", "| ETA 0:00:"):
+    for part in ("steps/s", "| iter 3.", "| err ", "% avg ", "% p99 ", "| ETA 0:00:"):
         assert part in lines[1]
     assert lines[4].startswith("weir: baked 3 frames to ")
     assert len(lines) == 5
@@ -178,13 +178,13 @@ def test_progress_redraws_one_line_on_a_tty():
     from weir.bake import FrameStats
     term = Terminal()
     progress = Progress(term)
-    stats = FrameStats(1, 10, 3.5, 4, 0.004, 0.02, 1.0, 0.1, {})
+    stats = FrameStats(1, 10, 3.5, 4, 0.004, 0.02, 1.0, 0.1, {}, density_error_p99=0.008)
     progress.frame(stats, 2, 10, 20, 0.1)
     progress.frame(stats, 2, 20, 20, 0.2)
     progress.close()
     text = term.getvalue()
     assert text.count("\r") == 2 and text.count("\n") == 1 and text.endswith("\n")
-    assert "frame 1/2 | 100.0 steps/s | iter 3.5 | err 0.40% avg 2.00% max | ETA 0:00:00" in text
+    assert "frame 1/2 | 100.0 steps/s | iter 3.5 | err 0.40% avg 0.80% p99 | ETA 0:00:00" in text
 
 
 def test_bake_api(scene_dict, write_scene, tmp_path):
@@ -257,21 +257,33 @@ def test_cli_errors_are_one_line(args, expected, scene_dict, write_scene, run_we
     assert not out.exists()
 
 
-def test_fluid_starting_inside_an_obstacle_is_refused(scene_dict, write_scene, run_weir,
-                                                      tmp_path):
+def test_fluid_inside_or_against_an_obstacle_is_left_out(scene_dict, write_scene, run_weir,
+                                                         tmp_path):
+    """A tank filled around a solid holds water around the solid: the fluid
+    the scene places inside it, or closer than r to its surface, is left out."""
     # a sphere of radius 0.1 m (the built-in one has radius 0.5) in the fluid box
     scene_dict["obstacle"] = [{"shape": "sphere", "scale": [0.2, 0.2, 0.2],
                                "translation": [0.15, 0.15, 0.2]}]
     out = tmp_path / "out"
     result = run_weir("bake", write_scene(scene_dict), "--out", out)
+    assert result.returncode == 0, result.stderr
+    # the lattice points (spacing 0.05 m, offsets 0.025 m from the centre)
+    # closer than 0.1 + r = 0.125 m: 8 at 0.043 m, 24 at 0.083 m, 24 at 0.109 m
+    assert "(56 inside or against obstacles left out)" in result.stderr
+    written = manifest(out)
+    assert written["particles_carved"] == 56
+    assert written["particles"] == SMALL_SCENE_PARTICLES - 56
+
+
+def test_fluid_only_inside_an_obstacle_is_refused(scene_dict, write_scene, run_weir, tmp_path):
+    scene_dict["obstacle"] = [{"shape": "box", "scale": [0.5, 0.5, 0.6],
+                               "translation": [0.15, 0.15, 0.2]}]
+    out = tmp_path / "out"
+    result = run_weir("bake", write_scene(scene_dict), "--out", out)
     assert result.returncode == 2
     line = one_error_line(result)
-    assert "fluid particles start inside an obstacle" in line, line
-    assert "move or shrink the fluid box or mesh" in line
-    count = int(line.split("weir: error: ")[1].split()[0].replace(",", ""))
-    # the lattice points (spacing 0.05 m, offsets 0.025 m from the centre)
-    # within 0.1 m: 8 at 0.043 m and 24 at 0.083 m
-    assert count == 32, count
+    assert f"all {SMALL_SCENE_PARTICLES} fluid particles lie inside the obstacles" in line, line
+    assert "move the fluid or the obstacles" in line
     assert not out.exists()
 
 
@@ -344,6 +356,18 @@ def test_initial_speed_beyond_the_limit_blows_up_at_frame_1(scene_dict, write_sc
     with pytest.raises(SimulationError, match=r"blew up at frame 1 \(step 1,"):
         bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
     assert manifest(tmp_path / "o")["status"] == "failed"
+
+
+def test_fluid_placed_too_tightly_blows_up_with_advice_that_fits(scene_dict, write_scene,
+                                                                 tmp_path):
+    """Fluid that starts compressed is pushed apart within a step, the faster
+    the shorter the step: the advice is to space it, not to lower time_step."""
+    from weir.errors import SimulationError
+    scene_dict["fluid"] = {"mass": 2 * 1000.0 * 0.05 ** 3}  # twice rho0 (2r)^3: 100 % compressed
+    with pytest.raises(SimulationError, match=r"blew up at frame 1 \(step 1,.*the fluid starts "
+                       r"compressed .* in the first step\): particles were placed closer than 2 "
+                       r"particle_radius .*a lower time_step makes this worse"):
+        bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
 
 
 DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"

@@ -139,7 +139,7 @@ def test_independent_set_equals_sequential_greedy():
     points = rng.random((400, 2))
     pairs = cKDTree(points).query_pairs(0.08, output_type="ndarray")
     priority = rng.permutation(len(points))
-    fast = boundary._independent_set(len(points), pairs, priority)
+    fast = boundary.independent_set(len(points), pairs, priority)
     # naive reference: visit nodes by priority, keep those with no kept neighbour
     neighbours = {i: set() for i in range(len(points))}
     for a, b in pairs:
@@ -176,9 +176,9 @@ def test_random_is_seeded_and_varies_in_density():
     other, _ = sample_surface(mesh, SPACING, "random", seed=8)
     np.testing.assert_array_equal(points, again)
     assert points.shape != other.shape or not np.array_equal(points, other)
-    # blue noise at a local spacing of 1/sqrt(2) .. sqrt(2) times SPACING:
-    # about area / SPACING^2 samples (measured 0.85 of it)
-    assert 0.7 < len(points) / (mesh.area / SPACING ** 2) < 1.1
+    # relaxed blue noise at a local spacing of 1/2 .. 1 times SPACING:
+    # between area / SPACING^2 and 4 area / SPACING^2 samples (measured 1.73)
+    assert 1.4 < len(points) / (mesh.area / SPACING ** 2) < 2.2
     _, distance, _ = trimesh.proximity.closest_point(mesh, points)
     assert distance.max() < 1e-9
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-9)
@@ -186,10 +186,11 @@ def test_random_is_seeded_and_varies_in_density():
     counts = cKDTree(points).query_ball_point(surface_probes(mesh, 4000), 3 * SPACING,
                                               return_length=True)
     dense, sparse = np.percentile(counts, 95), np.percentile(counts, 5)
-    assert dense > 2 * max(sparse, 1)  # measured 2.7
-    # ... and no holes: a plain random sampling's gaps let fluid through
+    assert dense > 2 * max(sparse, 1)  # measured 2.4
+    # ... and no holes: a plain random sampling's gaps let fluid through, and
+    # the thinning alone left gaps of 1.29 SPACING
     gap, _ = cKDTree(points).query(surface_probes(mesh, 4000))
-    assert gap.max() < 1.5 * SPACING  # measured 1.29
+    assert gap.max() < 0.75 * SPACING  # measured 0.70
 
 
 def test_bad_arguments():

@@ -1,16 +1,26 @@
-"""The paper's boundary method against the Ihmsen 2010 baseline, with numbers.
+"""The boundary models against numbers: masses, densities at rest, resting
+fluid, no leaks.
 
-Boundary particles are made here with numpy so the physics is tested apart
-from mesh sampling (tests/test_boundary.py covers that).
+Some boundary particles are made here with numpy, so that the physics is
+tested apart from mesh sampling (tests/test_boundary.py covers that); the
+scenes go through the product's own pipeline (weir.solids: sampling, the
+move r into the solid, the checks).
 """
+import math
+
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial import cKDTree
 
-from weir.core import Solver, SolverParams
+from weir import bake, core, solids
+from weir.boundary import sample_surface
+from weir.core import Solver, SolverParams, kernel
+from weir.scene import load_scene
 
 R = 0.0125
 D = 2 * R
+H = 4 * R
 EVEN = 0.75 * D  # the default boundary spacing (1.5 r)
 
 
@@ -19,40 +29,31 @@ def block(nx, ny, nz, origin):
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def plane_grid(spacing, z, size=0.5, normal=1.0):
-    g = np.arange(0.0, size + 1e-9, spacing)
+def square_plane(spacing, z, lo=0.0, hi=0.5):
+    g = np.arange(lo, hi + 1e-9, spacing)
     x, y = np.meshgrid(g, g, indexing="ij")
     pts = np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
-    return pts, np.tile([0.0, 0.0, normal], (len(pts), 1))
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
 
 
-def warp(u, a=0.5):
-    """A monotone map of [0, 1] whose local stretch varies between 1 - a and
-    1 + a: samples warped by it are 3 times denser in some places than in
-    others (9 times in area), without holes, as in the paper's Figure 3."""
-    return u + a * np.sin(2 * np.pi * u) / (2 * np.pi)
+def hex_plane(spacing, z, lo=0.0, hi=0.5):
+    rows = np.arange(lo, hi + 1e-9, spacing * math.sqrt(3) / 2)
+    pts = [np.c_[xs, np.full(len(xs), y), np.full(len(xs), z)]
+           for j, y in enumerate(rows)
+           for xs in [np.arange(lo + (spacing / 2 if j % 2 else 0), hi + 1e-9, spacing)]]
+    pts = np.vstack(pts)
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
 
 
-def irregular_plate(lo, hi, z_top, z_bottom):
-    """Both faces of a thin plate over [lo, hi]^2, irregularly sampled."""
-    n = int(round((hi - lo) / EVEN)) + 1
-    u = warp(np.linspace(0, 1, n))
-    x, y = np.meshgrid(lo + (hi - lo) * u, lo + (hi - lo) * u, indexing="ij")
-    faces = []
-    for z, nz in ((z_top, 1.0), (z_bottom, -1.0)):
-        faces.append((np.c_[x.ravel(), y.ravel(), np.full(x.size, z)],
-                      np.tile([0.0, 0.0, nz], (x.size, 1))))
-    return np.vstack([f[0] for f in faces]), np.vstack([f[1] for f in faces])
+def sampled_plane(mode, z, lo=0.0, hi=0.5, seed=1):
+    mesh = trimesh.Trimesh([[lo, lo, z], [hi, lo, z], [hi, hi, z], [lo, hi, z]],
+                           [[0, 1, 2], [0, 2, 3]])
+    pts, _ = sample_surface(mesh, EVEN, mode, seed)
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
 
 
-def irregular_sphere(centre, radius):
-    """A Fibonacci sphere warped in latitude: dense and sparse bands."""
-    n = int(4 * np.pi * radius**2 / EVEN**2)
-    k = np.arange(n) + 0.5
-    phi = np.pi * warp(np.arccos(1 - 2 * k / n) / np.pi)
-    theta = np.pi * (1 + 5**0.5) * k
-    u = np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)]
-    return centre + radius * u, u
+PLANES = {"square": lambda z: square_plane(EVEN, z), "hex": lambda z: hex_plane(EVEN, z),
+          "even": lambda z: sampled_plane("even", z), "random": lambda z: sampled_plane("random", z)}
 
 
 def params(**kw):
@@ -61,83 +62,303 @@ def params(**kw):
     return SolverParams(**base)
 
 
-def near_wall_density(method, spacing):
-    """Density of the fluid layer resting one spacing above a sampled plane,
-    evaluated once (no gravity, one correction, so nothing moves first)."""
-    z0 = 0.1
+def static_density(method, plane, z0=0.1, **kw):
+    """Densities of a fluid block at the rest spacing whose bottom layer lies
+    d above a sampled plane, evaluated once (no gravity, one correction, so
+    nothing moves first), by the block's lattice positions."""
     fluid = block(20, 20, 8, (R, R, z0 + D))
     sim = Solver(params(gravity=(0, 0, 0), min_iterations=1, max_iterations=1,
-                        density_error=0.5, method=method),
-                 fluid, boundary=plane_grid(spacing, z0))
+                        density_error=0.5, density_error_p99=0.5, method=method, **kw),
+                 fluid, boundary=plane)
     sim.step()
-    x, y, z = fluid[sim.ids].T  # where each particle was when its density was taken
-    layer = (z < z0 + 1.5 * D) & (x > 0.1) & (x < 0.4) & (y > 0.1) & (y < 0.4)
-    return sim.density[layer].mean()
+    return fluid[sim.ids], sim.density.astype(np.float64), sim
 
 
-def test_weighted_masses_make_density_independent_of_sampling():
-    # Twice and half as dense (in area) as the even sampling.
-    spacings = (EVEN, EVEN / np.sqrt(2), EVEN * np.sqrt(2))
-    nie = [near_wall_density("nie", s) for s in spacings]
-    plain = [near_wall_density("ihmsen", s) for s in spacings]
-    for rho in nie[1:]:
-        assert abs(rho / nie[0] - 1) < 0.01
-    # Unweighted masses: the density follows the sampling (measured 6-12 %).
-    for rho in plain[1:]:
-        assert abs(rho / plain[0] - 1) > 0.05
+def bottom_layer(positions, z0=0.1, margin=0.1):
+    x, y, z = positions.T
+    return (z < z0 + 1.5 * D) & (x > margin) & (x < 0.5 - margin) & (y > margin) & (y < 0.5 - margin)
 
 
-def test_weights_follow_equation_6():
-    sim = Solver(params(), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=plane_grid(EVEN, 0.1))
+def layer_factor():
+    """gamma = d * (the integral of W over a plane through its centre)."""
+    r = np.linspace(0.0, H, 20001)
+    w, _ = kernel(r, H)
+    return D * 2 * math.pi * np.trapz(w * r, r)
+
+
+def test_layer_factor_is_the_kernel_over_a_plane():
+    # the cubic spline's integral over a plane is 1.4 / h, so gamma = 1.4 d / h = 0.7
+    assert layer_factor() == pytest.approx(0.7, rel=1e-4)
+
+
+def test_masses_are_equation_6_times_the_layer_factor():
+    sim = Solver(params(), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=square_plane(EVEN, 0.1))
     b = sim.boundary_pos
     inner = (b[0] > 0.1) & (b[0] < 0.4) & (b[1] > 0.1) & (b[1] < 0.4)
     # rho_n of a square lattice: W(0) + 4 W(s) + 4 W(sqrt(2) s) + ... within h
-    from weir.core import kernel
     g = np.arange(-3, 4) * EVEN
     gx, gy = np.meshgrid(g, g)
-    w, _ = kernel(np.hypot(gx, gy).ravel(), 4 * R)
-    expected = 1000.0 / w.sum()
-    assert np.allclose(sim.boundary_mass[inner], expected, rtol=1e-4)
+    w, _ = kernel(np.hypot(gx, gy).ravel(), H)
+    assert np.allclose(sim.boundary_mass[inner], 0.7 * 1000.0 / w.sum(), rtol=1e-4)
 
 
-def drop(method, boundary, inside, speed, steps=400):
-    fluid = block(8, 8, 6, (0.15 + R, 0.15 + R, 0.3))
-    sim = Solver(params(method=method), fluid, np.tile([0.0, 0.0, -speed], (len(fluid), 1)),
-                 boundary=boundary)
-    worst = 0
-    for _ in range(steps):
-        sim.step()
-        worst = max(worst, int(inside(sim.positions()).sum()))
-    return worst, sim
+@pytest.mark.parametrize("sampling", sorted(PLANES))
+def test_fluid_at_rest_spacing_next_to_a_sampled_plane_reads_rest_density(sampling):
+    """Eq. (6) taken literally over-weights one layer: the first fluid layer
+    read 1064 kg/m^3 whatever the sampling. With the layer factor it reads
+    rho0, for regular and irregular samplings alike."""
+    pos, rho, _ = static_density("nie", PLANES[sampling](0.1))
+    layer = bottom_layer(pos)
+    assert abs(rho[layer].mean() - 1000.0) < 3.0
+    # what the literal eq. (6) gives: the boundary's part divided by gamma
+    alone_pos, alone, _ = static_density("nie", (np.zeros((0, 3)), np.zeros((0, 3))))
+    assert np.array_equal(alone_pos, pos)
+    literal = alone + (rho - alone) / layer_factor()
+    assert literal[layer].mean() == pytest.approx(1064.0, abs=5.0)
 
 
-@pytest.mark.parametrize("speed", [3.0, 5.0])
-def test_no_fluid_enters_a_thin_irregular_plate(speed):
-    top, bottom = 0.16, 0.14
-    plate = irregular_plate(0.1, 0.4, top, bottom)
-
-    def inside(p):
-        return ((p[:, 2] < top) & (p[:, 2] > bottom) & (p[:, 0] > 0.1) & (p[:, 0] < 0.4)
-                & (p[:, 1] > 0.1) & (p[:, 1] < 0.4))
-
-    worst, sim = drop("nie", plate, inside, speed)
-    assert worst == 0
-    # the water did reach the plate and was stopped on it
-    assert sim.positions()[:, 2].min() < 0.2
+def test_baseline_masses_follow_the_sampling():
+    """The baseline's unweighted masses read rho0 on a regular sampling at
+    their spacing, and follow an irregular sampling's density (the paper's
+    Figure 4); the paper's weights do not."""
+    pos, rho, _ = static_density("ihmsen", square_plane(EVEN, 0.1))
+    assert abs(rho[bottom_layer(pos)].mean() - 1000.0) < 3.0
+    spread = {}
+    for method in ("nie", "ihmsen"):
+        pos, rho, _ = static_density(method, sampled_plane("random", 0.1))
+        spread[method] = rho[bottom_layer(pos)].std()
+    assert spread["nie"] < 3.0 and spread["ihmsen"] > 3 * spread["nie"]
 
 
-@pytest.mark.parametrize("speed", [3.0, 5.0])
-def test_no_fluid_enters_an_irregular_closed_shape(speed):
-    centre, radius = np.array([0.25, 0.25, 0.15]), 0.08
-    sphere = irregular_sphere(centre, radius)
-    worst, sim = drop("nie", sphere, lambda p: np.linalg.norm(p - centre, axis=1) < radius, speed)
-    assert worst == 0
+def test_a_sampled_plane_meeting_the_walls_is_not_counted_twice():
+    """A plane that spans the container's floor area meets the side walls:
+    its rows on the walls stand for half the surface they sample, and its
+    rows near them count their mirror images in eq. (5). Without that the
+    bottom layer read +10.5 % at the edges and +14.6 % at the corners."""
+    pos, rho, sim = static_density("nie", square_plane(EVEN, 0.1))
+    bottom = pos[:, 2] < 0.1 + 1.5 * D
+    assert np.abs(rho[bottom] / 1000.0 - 1.0).max() < 0.025
+    b, m = sim.boundary_pos, sim.boundary_mass
+    inner = (b[0] > 0.1) & (b[0] < 0.4) & (b[1] > 0.1) & (b[1] < 0.4)
+    edge = (b[0] < 1e-6) & (b[1] > 0.1) & (b[1] < 0.4)
+    corner = (b[0] < 1e-6) & (b[1] < 1e-6)
+    assert m[edge] == pytest.approx(0.5 * m[inner].mean(), rel=1e-3)
+    assert m[corner] == pytest.approx(0.25 * m[inner].mean(), rel=1e-3)
 
 
-def surface_run(corrected, steps=300):
-    sim = Solver(params(box_max=(12 * D, 12 * D, 0.5), clamp_pressure=False,
-                        corrected_kernel=corrected, viscosity=0.05),
-                 block(12, 12, 10, (R, R, R)))
+def rest_on_plane(method, plane, g, seconds=1.0):
+    z0 = 0.1
+    fluid = block(20, 20, 8, (R, R, z0 + D))
+    sim = Solver(params(gravity=(0, 0, -g), method=method), fluid, boundary=plane)
+    first = sim.step().max_speed
+    for _ in range(int(round(seconds / 0.001)) - 1):
+        last = sim.step()
+    p = sim.positions()
+    bottom = p[:, 2] < p[:, 2].min() + D / 2
+    return first, last.max_speed, (p[bottom, 2].mean() - z0) / D
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+@pytest.mark.parametrize("sampling", ["square", "even", "random"])
+def test_a_block_rests_on_a_sampled_plane(method, sampling):
+    """Measured: first step 0.02-0.08 m/s (0.1-1.2 m/s for the baseline on the
+    irregular samplings), after 1 s 0.06-0.09 m/s, the bottom layer 0.93-0.98
+    of the rest spacing above the plane (gravity compresses it)."""
+    if method == "ihmsen" and sampling != "square":
+        pytest.skip("the baseline's unweighted masses follow an irregular sampling")
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81)
+    assert first < 0.1
+    assert last < 0.12
+    assert 0.9 < gap < 1.02
+
+
+def bake_scene(tmp_path, text, method, seconds, sampling=None):
+    path = tmp_path / "scene.toml"
+    path.write_text(text)
+    sim_keys = {"method": method}
+    scene = load_scene(path, {"simulation": sim_keys})
+    if sampling:
+        import dataclasses
+        scene = dataclasses.replace(scene, obstacles=tuple(
+            dataclasses.replace(o, sampling=sampling) for o in scene.obstacles))
+    obstacles = solids.Solids(scene)
+    sim = bake._new_solver(core, scene, obstacles)
+    worst_inside, speeds = 0, []
+    for k in range(int(round(seconds / scene.simulation.time_step))):
+        st = sim.step()
+        speeds.append(st.max_speed)
+        if obstacles.inside is not None and k % 10 == 9:
+            worst_inside = max(worst_inside, int(obstacles.inside.contains(sim.positions()).sum()))
+    return sim, obstacles, np.array(speeds), worst_inside
+
+
+ON_A_SOLID = """
+[simulation]
+particle_radius = 0.0125
+time_step = 0.001
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.4, 0.3, 0.5]
+[[fluid_box]]                # flush on the solid's top face
+min = [0.0, 0.0, 0.1]
+max = [0.4, 0.3, 0.3]
+[[obstacle]]                 # fills the container's floor to 0.1 m
+shape = "box"
+scale = [0.4, 0.3, 0.1]
+translation = [0.2, 0.15, 0.05]
+"""
+
+AROUND_A_SOLID = """
+[simulation]
+particle_radius = 0.0125
+time_step = 0.001
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.4, 0.5]
+[[fluid_box]]                # the whole tank, around the solid
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.4, 0.2]
+[[obstacle]]                 # stands on the floor, out of the water
+shape = "box"
+scale = [0.2, 0.15, 0.3]
+translation = [0.3, 0.2, 0.15]
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_fluid_flush_on_a_solid_rests(method, tmp_path):
+    """Finding 1: this stopped at step 1 with 139.9 m/s. Measured now: the
+    first step 0.07 m/s (0.94 for the baseline, whose unweighted masses follow
+    the even sampling's spread), at most 0.2-0.3 m/s after 0.1 s and 0.12 m/s
+    at 0.5 s, as in a tank without solids (the lattice settling)."""
+    _, _, speeds, inside = bake_scene(tmp_path, ON_A_SOLID, method, 0.5)
+    assert speeds[0] < (0.1 if method == "nie" else 1.5)
+    assert speeds[100:].max() < 0.4 and speeds[-1] < 0.2
+    assert inside == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_a_tank_around_a_solid_on_the_floor_rests(method, tmp_path):
+    """Finding 3: solids touching the container double counted the walls and
+    the paper's method reached 190 m/s within 2 steps. Measured now: at most
+    0.25 m/s (1.0 for the baseline), 0.13-0.15 m/s at 0.5 s."""
+    sim, obstacles, speeds, inside = bake_scene(tmp_path, AROUND_A_SOLID, method, 0.5)
+    assert obstacles.carved > 0
+    assert speeds.max() < 1.5 and speeds[-1] < 0.2
+    assert inside == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+@pytest.mark.parametrize("sampling", ["even", "random"])
+def test_a_ball_of_water_on_a_sphere_does_not_leak(method, sampling, tmp_path):
+    """Finding 5: with "random" sampling the paper's method let 13 particles
+    into the sphere."""
+    trimesh.creation.icosphere(3, 0.08).export(tmp_path / "ball.obj")
+    text = """
+[simulation]
+particle_radius = 0.0125
+time_step = 0.001
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.5, 0.6]
+[[fluid_mesh]]
+mesh = "ball.obj"
+translation = [0.25, 0.25, 0.42]
+velocity = [0.0, 0.0, -2.0]
+[[obstacle]]
+shape = "sphere"
+scale = 0.2
+translation = [0.25, 0.25, 0.15]
+"""
+    _, _, speeds, inside = bake_scene(tmp_path, text, method, 0.5, sampling)
+    assert inside == 0
+    assert speeds.max() < 5.0
+
+
+PLATE_JET = """
+[simulation]
+particle_radius = 0.0125
+time_step = {dt}
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.4, 0.6]
+[[fluid_box]]
+min = [0.2, 0.1, 0.35]
+max = [0.4, 0.3, 0.5]
+velocity = [0.0, 0.0, -{speed}]
+[[obstacle]]                 # 2 cm thick, thinner than a particle, wall to wall
+shape = "plate"
+scale = [0.6, 0.4, 1.0]
+translation = [0.3, 0.2, 0.2]
+"""
+
+
+def through_the_plate(sim):
+    """Particles below the plate (which they started above)."""
+    return int((sim.pos[2] < 0.19).sum())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method,sampling,speed,dt", [
+    ("nie", "random", 3.0, 0.001), ("nie", "even", 3.0, 0.001),
+    ("ihmsen", "even", 3.0, 0.001), ("nie", "random", 10.0, 0.0005),
+    ("nie", "even", 10.0, 0.0005)])
+def test_a_jet_on_a_thin_plate_neither_enters_nor_crosses_it(method, sampling, speed, dt,
+                                                           tmp_path):
+    """At 10 m/s a step of 0.001 s moves the jet 0.4 spacings: the impact
+    then throws single particles past the blow-up limit, and lowering the
+    time step, as the bake's message says, is the way. The baseline crosses
+    the plate at 10 m/s (9 particles) and with "random" at 3 m/s (8)."""
+    sim, _, speeds, inside = bake_scene(tmp_path, PLATE_JET.format(dt=dt, speed=speed), method,
+                                        0.25, sampling)
+    assert inside == 0
+    assert through_the_plate(sim) == 0
+    assert speeds.max() < 0.5 * H / dt  # the bake's blow-up limit
+
+
+def test_an_obstacle_sampled_too_coarsely_is_refused(tmp_path):
+    """A 2 mm plate sampled at its 8 vertices: refused, naming it, before
+    anything is baked."""
+    path = tmp_path / "scene.toml"
+    path.write_text(PLATE_JET.format(dt=0.001, speed=3.0).replace(
+        'shape = "plate"', 'shape = "plate"\nsampling = "vertices"').replace(
+        "scale = [0.6, 0.4, 1.0]", "scale = [0.4, 0.3, 0.1]"))
+    scene = load_scene(path)
+    with pytest.raises(solids.SolidError, match=r"\[\[obstacle\]\] #1 \(shape 'plate'\): its "
+                       r"'vertices' sampling leaves the surface point .* from the nearest "
+                       r"boundary particle.*use sampling = \"even\""):
+        solids.Solids(scene).boundary()
+
+
+def test_an_obstacle_outside_the_container_is_refused(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text(PLATE_JET.format(dt=0.001, speed=3.0).replace(
+        "translation = [0.3, 0.2, 0.2]", "translation = [2.0, 0.2, 0.2]"))
+    with pytest.raises(solids.SolidError, match=r"#1 \(shape 'plate'\) has no boundary "
+                       r"particles inside the container"):
+        solids.Solids(load_scene(path)).boundary()
+
+
+def test_boundary_particles_lie_r_inside_the_surface(tmp_path):
+    """Fluid flush with a solid face has its centres r from the face and 2r
+    from the boundary particles, as at a container wall."""
+    path = tmp_path / "scene.toml"
+    path.write_text(ON_A_SOLID)
+    points, normals, spacing = solids.Solids(load_scene(path)).boundary()
+    top = normals[:, 2] > 0.5
+    assert np.allclose(points[top, 2], 0.1 - R, atol=1e-9)
+    # the bottom face rests on the floor: left to the wall
+    assert not (normals[:, 2] < -0.5).any()
+    assert np.all(spacing > 0)
+
+
+def surface_run(free_surface, steps=300):
+    sim = Solver(params(box_max=(12 * D, 12 * D, 0.5), free_surface=free_surface,
+                        viscosity=0.05), block(12, 12, 10, (R, R, R)))
     lowest = 0.0
     for _ in range(steps):
         sim.step()
@@ -145,34 +366,38 @@ def surface_run(corrected, steps=300):
     p = sim.positions()
     top = p[:, 2] > p[:, 2].max() - D
     nn, _ = cKDTree(p).query(p[top], k=2)
-    return lowest, nn[:, 1].mean() / D
+    return lowest, nn[:, 1].mean() / D, p
 
 
 def test_corrected_kernel_removes_negative_pressure_and_clumping():
-    lowest, spacing = surface_run(corrected=True)
+    lowest, spacing, corrected = surface_run("corrected_kernel")
     assert lowest >= 0.0
     assert spacing > 0.7  # top layer: measured 0.76-0.82 d (bulk 0.97 d)
-    # Without it (and without the clamp) the surface pulls itself together:
-    # measured 0.48 d after 0.4 s, 0.12 d and a blow-up after 0.8 s.
-    lowest_off, spacing_off = surface_run(corrected=False)
+    # Without it the surface pulls itself together: measured 0.48 d after
+    # 0.4 s, 0.12 d and a blow-up after 0.8 s.
+    lowest_off, spacing_off, _ = surface_run("none")
     assert lowest_off < -1000.0
     assert spacing_off < 0.6
+    # The clamp is another choice, not the same one twice
+    lowest_clamp, spacing_clamp, clamped = surface_run("clamp")
+    assert lowest_clamp >= 0.0 and spacing_clamp > 0.7
+    assert not np.array_equal(np.sort(corrected, axis=0), np.sort(clamped, axis=0))
 
 
-def splash(method, steps):
-    centre, radius = np.array([0.25, 0.25, 0.12]), 0.08
-    fluid = block(10, 10, 6, (0.125 + R, 0.125 + R, 0.3))
-    sim = Solver(params(method=method, viscosity=0.02), fluid,
-                 np.tile([0.0, 0.0, -3.0], (len(fluid), 1)),
-                 boundary=irregular_sphere(centre, radius))
-    return [sim.step().kinetic_energy for _ in range(steps)]
-
-
-@pytest.mark.slow
-def test_splash_on_irregular_obstacle_settles():
-    ke = splash("nie", 2500)
-    start = max(ke[:100])
-    assert np.mean(ke[-100:]) < 0.01 * start
-    baseline = splash("ihmsen", 2500)
-    print(f"kinetic energy after 2.5 s / peak: nie {np.mean(ke[-100:]) / start:.2e}, "
-          f"ihmsen {np.mean(baseline[-100:]) / max(baseline[:100]):.2e}")
+def test_the_stopping_rule_binds_on_the_99th_percentile():
+    """The mean compression is diluted by every uncompressed particle: on a
+    dam break at dt 0.002 it stayed below 1 % while single particles reached
+    several percent, so the loop always stopped at its minimum. The 99th
+    percentile bound holds in every step and the iteration count follows it."""
+    fluid = block(16, 12, 24, (R, R, R))
+    runs = {}
+    for bound in (0.5, 0.005):
+        sim = Solver(params(time_step=0.002, box_max=(1.0, 0.3, 0.7), density_error_p99=bound,
+                            viscosity=0.0), fluid)
+        runs[bound] = [sim.step() for _ in range(150)]
+    loose, tight = runs[0.5], runs[0.005]
+    assert all(s.iterations == 3 for s in loose)
+    assert max(s.p99_density_error for s in loose) > 0.005
+    assert all(s.p99_density_error < 0.005 for s in tight)
+    assert max(s.iterations for s in tight) > 3
+    assert all(s.avg_density_error < 0.01 for s in tight)

@@ -61,17 +61,24 @@ def test_column_comes_to_rest(column):
     assert abs(sim.vel[2][middle].mean()) < 0.01
 
 
+def params_weight(sim):
+    return sim.params.particle_mass * G
+
+
 def dam_break(threads, steps=300, min_iterations=3):
     params = SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
                           box_max=(0.8, 0.3, 0.5), threads=threads,
                           min_iterations=min_iterations)
     sim = Solver(params, lattice(10, 12, 16))
-    stats = []
+    stats, energy = [], []
+    weight = params.particle_mass * G
     for _ in range(steps):
         stats.append(sim.step())
+        energy.append(stats[-1].kinetic_energy + weight * float(sim.pos[2].sum()))
         assert np.all(sim.pos >= np.array(params.box_min, np.float32)[:, None])
         assert np.all(sim.pos <= np.array(params.box_max, np.float32)[:, None])
     order = np.argsort(sim.ids)
+    sim.energy = (weight * float(lattice(10, 12, 16)[:, 2].sum()), np.array(energy))
     return sim, stats, sim.pos[:, order], sim.vel[:, order]
 
 
@@ -88,7 +95,15 @@ def test_dam_break_stays_in_container_and_conserves_particles(dam_runs):
     assert np.isfinite(pos).all()
     # the dam did break: the front moved well beyond the initial 0.25 m
     assert pos[0].max() > 0.5
-    assert max(s.max_speed for s in stats) < 5.0
+    # No energy from nowhere: kinetic plus potential energy never rises above
+    # the start (measured: within 1 mJ of 58.9 J, of which 35.6 J of
+    # potential energy is released and 4.5 J dissipated by 0.3 s).
+    start, energy = sim.energy
+    assert energy.max() < start + 0.01
+    released = start - params_weight(sim) * float(sim.pos[2].sum())
+    assert released > 20.0 and 0.0 < start - energy[-1] < released
+    # and no blow-up: the run-up jet at the far wall reaches 5.2 m/s
+    assert max(s.max_speed for s in stats) < 0.5 * 4 * R / 0.001
     assert np.mean([s.avg_density_error for s in stats]) < 0.01
 
 

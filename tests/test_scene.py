@@ -103,8 +103,11 @@ BAD_SCENES = {
                         ["[simulation] time_step: expected a number", "the boolean true"]),
     "float for integer": (_set("simulation", "frames", 2.5),
                           ["[simulation] frames: expected an integer, got 2.5"]),
-    "number for bool": (_set("simulation", "clamp_pressure", 1),
-                        ["clamp_pressure: expected true or false"]),
+    "number for bool": (_set("output", "vdb", 1),
+                        ["[output] vdb: expected true or false"]),
+    "replaced clamp key": (_set("simulation", "clamp_pressure", True),
+                           ['[simulation] clamp_pressure is no longer a key: use '
+                            'free_surface = "clamp"']),
     "short vector": (_set("simulation", "gravity", [0.0, -9.81]),
                      ["[simulation] gravity: expected a list of 3 numbers"]),
     "nan": (_set("simulation", "particle_radius", math.nan),
@@ -177,8 +180,14 @@ BAD_SCENES = {
                                  ["[simulation] surface_tension = -0.1: must be >= 0"]),
     "friction above 1": (_set("simulation", "friction", 1.5),
                          ["[simulation] friction = 1.5: must be between 0 and 1"]),
-    "corrected kernel not bool": (_set("simulation", "corrected_kernel", "yes"),
-                                  ["[simulation] corrected_kernel: expected true or false"]),
+    "replaced corrected kernel key": (_set("simulation", "corrected_kernel", True),
+                                      ['[simulation] corrected_kernel is no longer a key: use '
+                                       'free_surface = "corrected_kernel"']),
+    "unknown free surface": (_set("simulation", "free_surface", "clamped"),
+                             ['[simulation] free_surface = "clamped": must be one of '
+                              '"corrected_kernel", "clamp", "none"']),
+    "p99 above 1": (_set("simulation", "density_error_p99", 1.5),
+                    ["[simulation] density_error_p99 = 1.5: must be > 0 and < 1"]),
 }
 
 
@@ -472,14 +481,15 @@ def test_every_shape_name_is_accepted(scene_dict, write_scene):
 
 def test_boundary_method_defaults():
     sim = Simulation()
-    assert (sim.method, sim.corrected_kernel, sim.surface_tension, sim.friction) == (
-        "nie", True, 0.0, 0.0)
+    assert (sim.method, sim.free_surface, sim.surface_tension, sim.friction) == (
+        "nie", "corrected_kernel", 0.0, 0.0)
+    assert (sim.density_error, sim.density_error_p99) == (0.01, 0.01)
 
 
 def test_solver_params_pass_the_boundary_keys_once_the_core_has_them(scene_dict, write_scene,
                                                                    monkeypatch):
     import weir.core
-    scene_dict["simulation"].update(method="ihmsen", corrected_kernel=False,
+    scene_dict["simulation"].update(method="ihmsen", free_surface="clamp",
                                     surface_tension=0.5, friction=0.25)
     scene = load_scene(write_scene(scene_dict))
     scene.solver_params()  # whatever SolverParams has today
@@ -487,14 +497,14 @@ def test_solver_params_pass_the_boundary_keys_once_the_core_has_them(scene_dict,
     @dataclasses.dataclass(frozen=True)
     class WithBoundary(weir.core.SolverParams):
         method: str = "nie"
-        corrected_kernel: bool = True
+        free_surface: str = "corrected_kernel"
         surface_tension: float = 0.0
         friction: float = 0.0
 
     monkeypatch.setattr(weir.core, "SolverParams", WithBoundary)
     p = scene.solver_params()
-    assert (p.method, p.corrected_kernel, p.surface_tension, p.friction) == (
-        "ihmsen", False, 0.5, 0.25)
+    assert (p.method, p.free_surface, p.surface_tension, p.friction) == (
+        "ihmsen", "clamp", 0.5, 0.25)
 
 
 def test_resolution_is_applied_before_overrides(write_scene):
