@@ -159,14 +159,14 @@ def rest_on_plane(method, plane, g, seconds=1.0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["nie", "ihmsen"])
-@pytest.mark.parametrize("sampling", ["square", "even", "random"])
+@pytest.mark.parametrize("method,sampling", [("nie", "square"), ("nie", "even"),
+                                             ("nie", "random"), ("ihmsen", "square")])
 def test_a_block_rests_on_a_sampled_plane(method, sampling):
-    """Measured: first step 0.02-0.08 m/s (0.1-1.2 m/s for the baseline on the
-    irregular samplings), after 1 s 0.06-0.09 m/s, the bottom layer 0.93-0.98
-    of the rest spacing above the plane (gravity compresses it)."""
-    if method == "ihmsen" and sampling != "square":
-        pytest.skip("the baseline's unweighted masses follow an irregular sampling")
+    """Measured: first step 0.02-0.08 m/s, after 1 s 0.06-0.09 m/s, the bottom
+    layer 0.93-0.98 of the rest spacing above the plane (gravity compresses
+    it). The baseline's unweighted masses follow an irregular sampling's
+    density (test_baseline_masses_follow_the_sampling), and kick the block
+    at 0.1-1.2 m/s there."""
     first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81)
     assert first < 0.1
     assert last < 0.12

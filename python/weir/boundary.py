@@ -19,8 +19,10 @@ kinds on purpose:
   nearest-neighbour distance of about 0.93 d, no pair closer than about
   0.81 d, and every surface point within about 0.72 d of a sample.
 - ``"vertices"``: the mesh vertices, as irregular as the mesh.
-- ``"random"``: random surface points whose density varies smoothly over the
-  surface by a factor of 16 between the densest and the sparsest regions.
+- ``"random"``: blue noise whose density varies smoothly over the surface by
+  a factor of 4 between the densest and the sparsest regions, relaxed like
+  "even" at its local spacing (so without holes), and nowhere sparser than
+  the requested spacing.
 
 ``boundary_particles`` caches samplings as ``.npz`` files, ``Inside`` is the
 inside test of the leak metric (ray crossings for watertight meshes, winding
@@ -261,8 +263,8 @@ def sample_surface(mesh: "trimesh.Trimesh", spacing: float, mode: str,
     mesh : trimesh.Trimesh
         The surface (any triangle soup with area).
     spacing : float
-        Target nearest-neighbour distance d in m ("even"); "random" makes
-        about area / d^2 samples; "vertices" ignores it.
+        Target nearest-neighbour distance d in m ("even"); "random" spaces
+        its samples between d / 2 and d; "vertices" ignores it.
     mode : str
         "even", "vertices" or "random" (see the module docstring).
     seed : int
