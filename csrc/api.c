@@ -162,6 +162,8 @@ void weir_sim_free(weir_sim *s)
     free(s->chunk_sums);
     free(s->hist);
     free(s->bstart);
+    free(s->tri_start);
+    free(s->tri_cells);
     free(s);
 }
 

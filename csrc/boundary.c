@@ -8,14 +8,8 @@
  * velocities after the prediction and after the integration (direct
  * forcing). The step picks the model once, never inside a loop.
  *
- * After each step, for every model, a particle that ended closer than r
- * (its radius) behind a boundary particle's tangent plane, the plane of the
- * boundary particle nearest to where it started that faces it, is put back
- * at r and loses its velocity into the solid (boundary_keep_out): the
- * solids' counterpart of the container's clamp. The boundary force holds
- * fluid under pressure; a splash particle, which has too few neighbours to
- * be compressed, feels none (eqs. (10)-(11) give it no pressure), and would
- * otherwise fly into or through a solid. The step counts these particles.
+ * After each step, for every model, surface.c keeps fluid out of the
+ * solids' triangles.
  *
  *   boundary_nie.c     the paper's weighted masses, eqs. (5)-(6)
  *   boundary_ihmsen.c  the baseline: frozen fluid particles and direct
@@ -72,7 +66,7 @@ int boundary_set(weir_sim *s, weir_boundary *b)
                            (double)b->spacing[i]);
             return 1;
         }
-    if (grid_sort_boundary(s, &s->bnd))
+    if (grid_sort_boundary(s, &s->bnd) || surface_set(s, &s->bnd))
         return 1;
     s->model->masses(s);
     return 0;
@@ -143,41 +137,3 @@ int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit
     return count;
 }
 
-/* Keep fluid particle i out of the solids (see the header); arg: where the
- * particles started, (3, n). Returns 1 if it was moved. */
-static int keep_out_one(const weir_sim *s, const weir_particles *p, const void *arg, int64_t i,
-                        const float *bx, const float *bn, int64_t hc, const uint16_t *nb,
-                        int32_t m)
-{
-    const float *x0 = arg;
-    float *x = p->pos, *v = p->vel;
-    const int64_t n = p->n;
-    const float r = (float)s->prm.particle_radius;
-    const float out = 1.02f * r;  /* clear of the surface, r from the boundary particles */
-    int32_t kb = boundary_facing(x0, n, i, bx, bn, hc, nb, m, r);
-    if (kb < 0)
-        return 0;
-    const float nrm[3] = {bn[kb], bn[hc + kb], bn[2 * hc + kb]};
-    float dist = 0.0f, gap = 0.0f;
-    for (int c = 0; c < 3; c++) {
-        float e = x[c * n + i] - bx[c * hc + kb];
-        dist += e * nrm[c];
-        gap += e * e;
-    }
-    if (dist >= r || gap >= 4.0f * r * r)  /* in front, or beside the boundary particle */
-        return 0;
-    float vn = 0.0f;
-    for (int c = 0; c < 3; c++) {
-        x[c * n + i] += (out - dist) * nrm[c];
-        vn += v[c * n + i] * nrm[c];
-    }
-    if (vn < 0.0f)
-        for (int c = 0; c < 3; c++)
-            v[c * n + i] -= vn * nrm[c];
-    return 1;
-}
-
-int64_t boundary_keep_out(const weir_sim *s, const weir_particles *p, const float *x0)
-{
-    return boundary_each(s, p, keep_out_one, x0);
-}

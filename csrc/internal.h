@@ -96,6 +96,8 @@ struct weir_sim {
     nlist_t nl;                 /* fluid-fluid */
     weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
+    int64_t *tri_start;         /* (ncells + 1) the solids' triangles of each linear cell ... */
+    int32_t *tri_cells;         /* ... in these runs (surface.c) */
     nlist_t bnl;                /* fluid-boundary */
     double *chunk_sums;         /* (4 per brick or WEIR_CHUNK particles) sums in their order */
     int64_t *hist;              /* (threads, WEIR_HIST_BINS + 1) compression counts */
@@ -125,7 +127,6 @@ const boundary_model *boundary_model_of(int32_t method);
 #define WEIR_ON_FACE 0.01
 float boundary_face_share(const weir_sim *s, int64_t i);
 int boundary_set(weir_sim *s, weir_boundary *b);
-int64_t boundary_keep_out(const weir_sim *s, const weir_particles *p, const float *x0);
 /* Calls visit for every fluid particle i with boundary neighbours, brick by
  * brick, with the brick's boundary halo copied (bx, bn: positions and
  * normals, rows hc apart) and i's neighbours there (nb[0 .. m)); returns
@@ -143,6 +144,10 @@ int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit
  * boundary particles are as near. -1 if none faces it within 3r. */
 int32_t boundary_facing(const float *x0, int64_t n, int64_t i, const float *bx, const float *bn,
                         int64_t hc, const uint16_t *nb, int32_t m, float r);
+
+/* surface.c */
+int surface_set(weir_sim *s, const weir_boundary *b);
+int64_t surface_keep_out(const weir_sim *s, const weir_particles *p, const float *x0);
 
 /* walls.c */
 void walls_init(weir_sim *s);

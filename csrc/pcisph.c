@@ -573,7 +573,7 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     integrate(s, p, st);
     if (correct)
         correct(s, p, p->pred, p->pos, p->vel);
-    st->kept_out = boundary_keep_out(s, p, p->pred);
+    st->kept_out = surface_keep_out(s, p, p->pred);
     double t5 = omp_get_wtime();
     double vmax = st->max_speed;
     st->iterations = it;

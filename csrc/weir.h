@@ -60,6 +60,10 @@ typedef struct {
     float *normal;            /* (3, n) unit normals pointing out of the solid */
     float *spacing;           /* (n) nominal spacing of each particle's sampling [m] */
     float *mass;              /* (n) out: eq. (6) weighted mass, or the baseline's */
+    int64_t ntri;             /* the solids' surface triangles, which fluid stays out of */
+    float *tri;               /* (ntri, 9) their corners x, y, z three times [m] */
+    float *tri_normal;        /* (ntri, 7, 3) outward pseudo-normals: face, corners, edges ab bc ca */
+    int32_t *tri_side;        /* (ntri) 1: an open sheet, kept out of from both sides */
 } weir_boundary;
 
 typedef struct {
@@ -87,7 +91,7 @@ typedef struct {
     double near_boundary_error; /* their mean |rho* - rho0| / rho0 */
     double kinetic_energy;    /* [J] */
     int64_t flying;           /* isolated (< 5 neighbours) particles faster than 0.5 m/s */
-    int64_t kept_out;         /* particles put back out of a solid after the step */
+    int64_t kept_out;         /* particles put back out of a solid after the step (surface.c) */
     double t_sort;            /* seconds per phase */
     double t_neighbors;
     double t_forces;

@@ -210,6 +210,12 @@ class Solver:
         or (nb,) (default 0.75 d; the baseline's masses follow it). They are
         sorted in z-order once; ``boundary_pos``, ``boundary_normal`` (3, nb)
         and ``boundary_mass`` (nb,) hold them.
+    surface : tuple, optional
+        ``(triangles, normals, two_sided)``: the solids' surface, (m, 3, 3)
+        corners in m, (m, 7, 3) outward unit pseudo-normals (of the face, its
+        corners a, b, c and its edges ab, bc, ca; ``weir.solids.pseudo_normals``)
+        and (m,) bool (an open sheet), which fluid is kept out of after each
+        step.
 
     The state lives in ``pos``/``vel`` (3, n) float32, ``density``,
     ``pressure`` (n,) float32 and ``ids`` (n,) int32. Particles are re-sorted
@@ -217,7 +223,7 @@ class Solver:
     """
 
     def __init__(self, params: SolverParams, positions, velocities=None, ids=None,
-                 boundary=None):
+                 boundary=None, surface=None):
         positions = np.asarray(positions, dtype=np.float64)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
@@ -243,9 +249,9 @@ class Solver:
         if sim == ffi.NULL:
             raise WeirError(ffi.string(lib.weir_last_error()).decode())
         self._sim = ffi.gc(sim, lib.weir_sim_free)
-        self._set_boundary(boundary)
+        self._set_boundary(boundary, surface)
 
-    def _set_boundary(self, boundary) -> None:
+    def _set_boundary(self, boundary, surface) -> None:
         if boundary is None:
             boundary = (np.zeros((0, 3)), np.zeros((0, 3)))
         if len(boundary) not in (2, 3):
@@ -268,6 +274,24 @@ class Solver:
         b.normal = _ptr("float *", "boundary_normal", self._bnormal, np.float32, (3, nb))
         b.spacing = _ptr("float *", "boundary_spacing", self._bspacing, np.float32, (nb,))
         b.mass = _ptr("float *", "boundary_mass", self._bmass, np.float32, (nb,))
+        if surface is None:
+            surface = (np.zeros((0, 3, 3)), np.zeros((0, 7, 3)), np.zeros(0, dtype=bool))
+        triangles, tri_normals, two_sided = surface
+        triangles = np.asarray(triangles, dtype=np.float64)
+        nt = triangles.shape[0] if triangles.ndim == 3 else -1
+        if triangles.shape[1:] != (3, 3) or np.shape(tri_normals) != (nt, 7, 3) \
+                or np.shape(two_sided) != (nt,):
+            raise WeirError("surface: expected triangles (m, 3, 3), pseudo-normals (m, 7, 3) and "
+                            f"two_sided (m,), got {triangles.shape}, {np.shape(tri_normals)} "
+                            f"and {np.shape(two_sided)}")
+        self._tri = np.ascontiguousarray(triangles.reshape(nt, 9), dtype=np.float32)
+        self._tri_normal = np.ascontiguousarray(np.reshape(tri_normals, (nt, 21)),
+                                                dtype=np.float32)
+        self._tri_side = np.ascontiguousarray(two_sided, dtype=np.int32)
+        b.ntri = nt
+        b.tri = _ptr("float *", "surface_triangles", self._tri, np.float32, (nt, 9))
+        b.tri_normal = _ptr("float *", "surface_normals", self._tri_normal, np.float32, (nt, 21))
+        b.tri_side = _ptr("int32_t *", "surface_two_sided", self._tri_side, np.int32, (nt,))
         _check(lib.weir_sim_set_boundary(self._sim, b))
 
     @staticmethod

@@ -118,6 +118,23 @@ class Solids:
         points, normals, spacing = (np.concatenate(a) for a in zip(*parts))
         return points, normals, spacing
 
+    def surface(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The obstacles' triangles that reach into the container, for
+        ``weir.core.Solver``'s safety net: (m, 3, 3) corners in m, (m, 7, 3)
+        outward pseudo-normals (``pseudo_normals``), (m,) whether each
+        belongs to an open mesh (kept out of from both sides)."""
+        parts = []
+        for mesh in self.meshes:
+            tri = np.asarray(mesh.triangles, dtype=np.float64)
+            reach = 4.0 * self.r
+            near = np.all((tri.max(axis=1) >= self.lo - reach)
+                          & (tri.min(axis=1) <= self.hi + reach), axis=1)
+            parts.append((tri[near], pseudo_normals(mesh)[near],
+                          np.full(int(near.sum()), not mesh.is_watertight)))
+        if not parts:
+            return np.zeros((0, 3, 3)), np.zeros((0, 7, 3)), np.zeros(0, dtype=bool)
+        return tuple(np.concatenate(a) for a in zip(*parts))
+
     def _prepared(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         obstacle = self.scene.obstacles[index]
         s = self.scene.boundary_spacing(obstacle)
@@ -165,9 +182,12 @@ class Solids:
         the solid's thickness behind them where that is less (a thin plate).
 
         A sample within r of a convex edge (faces more than 60 degrees
-        apart) then lies closer than its depth to the other face (the strip
-        it sampled is not part of the inner surface): it is left out. On a curved surface the inner surface is
-        smaller (convex) or larger (concave) than the outer one; each
+        apart) then lies closer than its depth to the other face: the strip
+        it sampled is not part of the inner surface, and it is left out
+        (pushed on to the inner edge instead, such samples made a dense line
+        there that kicked fluid coming into the corner to 3 m/s). On a
+        curved surface the inner surface is smaller (convex) or larger
+        (concave) than the outer one; each
         sample's spacing is scaled by how far its neighbours moved together
         or apart, so that it still tells the area the sample stands for, and
         on a part thinner than 2r by how close the other face came (the
@@ -180,8 +200,8 @@ class Solids:
         depth = self._depths(points, normals)
         moved = points - depth[:, None] * normals
         mesh = self.meshes[index]
-        faces = self._reachable(mesh.triangles_center, mesh.face_normals)
-        c, n = _ClosestPoints(mesh, self.r, faces)(moved)
+        c, n = _ClosestPoints(mesh, self.r, self._reachable(mesh.triangles_center,
+                                                             mesh.face_normals))(moved)
         away = moved - c
         gap = np.linalg.norm(away, axis=1)
         inside = np.einsum("ij,ij->i", away, n) <= 0
@@ -274,6 +294,29 @@ class Solids:
             keep[near[gap < self.r - self.tol]] = False
         self.carved = int((~keep).sum())
         return keep
+
+
+def pseudo_normals(mesh: Any) -> np.ndarray:
+    """(m, 7, 3) unit pseudo-normals of each face: its own, those of its
+    corners a, b, c (angle-weighted face normals around them) and those of
+    its edges ab, bc, ca (the sum of the faces' on them), which tell a point
+    inside from one outside wherever its closest surface point lies
+    (Baerentzen and Aanaes 2005)."""
+    faces = np.asarray(mesh.faces)
+    fn = np.asarray(mesh.face_normals, dtype=np.float64)
+    corner = np.zeros((len(mesh.vertices), 3))
+    np.add.at(corner, faces.ravel(), (np.asarray(mesh.face_angles)[:, :, None]
+                                      * fn[:, None, :]).reshape(-1, 3))
+    edge = np.zeros((len(mesh.edges_unique), 3))
+    np.add.at(edge, np.asarray(mesh.faces_unique_edges).ravel(), np.repeat(fn, 3, axis=0))
+
+    def unit(v: np.ndarray) -> np.ndarray:
+        length = np.linalg.norm(v, axis=-1, keepdims=True)
+        return v / np.where(length > 0, length, 1.0)
+
+    corners = unit(corner)[faces]                              # (m, 3, 3)
+    edges = unit(edge)[np.asarray(mesh.faces_unique_edges)]    # (m, 3, 3): ab, bc, ca
+    return np.concatenate([fn[:, None, :], corners, edges], axis=1)
 
 
 class _ClosestPoints:
