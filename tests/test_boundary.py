@@ -437,6 +437,24 @@ OUTSIDE = np.array([[0.0, 0.0, 0.22], [0.3, 0.0, 0.0], [5.0, 5.0, 5.0], [0.15, 0
                     [-0.2, -0.2, 0.0]])
 
 
+def test_crossings_count_a_pass_through_a_thin_plate():
+    """A particle that went through a 2 cm plate in a frame ends outside it;
+    the leak metric counts it by its path."""
+    plate = trimesh.creation.box(extents=[0.4, 0.3, 0.02])
+    inside = Inside([plate])
+    start = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, 0.05], [0.3, 0.0, 0.05], [0.0, 0.0, 0.005]])
+    end = np.array([[0.0, 0.0, -0.05], [0.0, 0.0, 0.02], [0.3, 0.0, -0.05], [0.0, 0.0, 0.05]])
+    # through; stops short; beside the plate; out of it
+    assert inside.crossed(start, end).tolist() == [True, False, False, True]
+    assert not inside.contains(end).any()
+    # every change between inside and outside is a crossing, and more
+    rng = np.random.default_rng(1)
+    a = rng.uniform(-0.25, 0.25, (20000, 3))
+    b = a + rng.normal(0.0, 0.03, a.shape)
+    crossed, changed = inside.crossed(a, b), inside.contains(a) != inside.contains(b)
+    assert not (changed & ~crossed).any() and (crossed & ~changed).sum() > 100
+
+
 def test_inside_watertight_sphere():
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -85,7 +85,9 @@ class FrameStats:
         Mean over the steps of the mean |rho - rho0| / rho0 of the fluid
         particles with boundary neighbours.
     leaks : int
-        Fluid particles inside a solid obstacle at the end of the frame.
+        Fluid particles inside a solid obstacle at the end of the frame, or
+        whose path over the frame, taken as straight, crossed a solid's
+        surface (through a thin one to its other side).
     kept_out : int
         Times in the frame's steps that a fluid particle reached a solid's
         surface and was put back outside it (the solids' safety net).
@@ -269,9 +271,10 @@ def _new_solver(core, scene: Scene, obstacles: solids.Solids):
 def _solver(core, scene: Scene, obstacles: solids.Solids, positions, velocities, ids=None):
     """A solver of the scene's parameters and obstacles for these particles."""
     boundary = obstacles.boundary() if scene.obstacles else None
+    surface = obstacles.surface() if scene.obstacles else None
     try:
         return core.Solver(scene.solver_params(), positions, velocities, ids=ids,
-                           boundary=boundary)
+                           boundary=boundary, surface=surface)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
 
@@ -394,11 +397,12 @@ class _Bake:
         """Step through one frame and write it; False if stopped before its end."""
         start = time.perf_counter()
         records = []
+        before = self._positions_by_id() if self.inside else None
         for _ in range(self.scene.steps_per_frame):
             if self.stop.is_set():
                 return False
             records.append(self._step(frame))
-        leaks = int(self.inside.contains(self.solver.positions()).sum()) if self.inside else 0
+        leaks = self._leaks(before)
         stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
         written = time.perf_counter()
         self.outputs[str(frame)] = self._write_frame(frame)
@@ -424,6 +428,19 @@ class _Bake:
             frame=frame, steps=self.steps, pos=s.pos, vel=s.vel, density=s.density,
             pressure=s.pressure, ids=s.ids, stats=[st.to_json() for st in self.stats],
             scene_hash=self.hash, threads=self.scene.simulation.threads))
+
+    def _positions_by_id(self) -> np.ndarray:
+        """(n, 3) positions in id order."""
+        return self.solver.positions()[np.argsort(self.solver.ids)]
+
+    def _leaks(self, before: np.ndarray | None) -> int:
+        """Fluid particles inside a solid at the end of the frame, or whose
+        path over the frame, taken as straight, crossed a solid's surface
+        (through a thin one, or in and out again)."""
+        if before is None:
+            return 0
+        after = self._positions_by_id()
+        return int((self.inside.contains(after) | self.inside.crossed(before, after)).sum())
 
     def _step(self, frame: int):
         self.steps += 1

@@ -710,6 +710,7 @@ class Inside:
         self.names = list(names)
         self.bounds = [np.asarray(m.bounds, dtype=np.float64) for m in self.meshes]
         self.tests = []
+        self._crossings: list | None = None
         for mesh, name in zip(self.meshes, self.names):
             if mesh.is_watertight:
                 self.tests.append(RayCrossings(mesh).contains)
@@ -742,6 +743,110 @@ class Inside:
             if len(candidate):
                 inside[candidate] = test(points[candidate])
         return inside
+
+
+    def crossed(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """Whether each straight segment from ``start`` to ``end`` crosses the
+        surface of a solid: a particle that went into one, or through a thin
+        one to its other side, in that time.
+
+        Parameters
+        ----------
+        start, end : (n, 3) float arrays, m
+
+        Returns
+        -------
+        (n,) bool array
+        """
+        start, end = _points_array(start), _points_array(end)
+        if self._crossings is None:
+            self._crossings = [SegmentCrossings(m) for m in self.meshes]
+        hit = np.zeros(len(start), dtype=bool)
+        lo, hi = np.minimum(start, end), np.maximum(start, end)
+        for test, bounds in zip(self._crossings, self.bounds):
+            candidate = np.flatnonzero(~hit & np.all((hi >= bounds[0]) & (lo <= bounds[1]),
+                                                     axis=1))
+            if len(candidate):
+                hit[candidate] = test.crosses(start[candidate], end[candidate])
+        return hit
+
+
+class SegmentCrossings:
+    """Whether straight segments cross any triangle of a mesh.
+
+    The triangles are binned into a uniform grid over the mesh's bounding
+    box; a segment is tested (Moller and Trumbore 1997) against the
+    triangles of the cells its bounding box overlaps.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    """
+
+    #: Segment-triangle pairs tested per chunk.
+    CHUNK = 2_000_000
+
+    def __init__(self, mesh: "trimesh.Trimesh"):
+        tri = np.asarray(mesh.triangles, dtype=np.float64)
+        self.tri = tri
+        self.origin = tri.reshape(-1, 3).min(axis=0)
+        extent = np.maximum(tri.reshape(-1, 3).max(axis=0) - self.origin, 1e-12)
+        size = np.ptp(tri, axis=1).max(axis=1)
+        self.cell = float(max(np.median(size), float(extent.max()) / 64.0, 1e-9))
+        self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
+        first, last = self._cells(tri.min(axis=1)), self._cells(tri.max(axis=1))
+        self.start, self.entries = self._table(first, last)
+
+    def _cells(self, p: np.ndarray) -> np.ndarray:
+        return np.clip(np.floor((p - self.origin) / self.cell).astype(np.int64), 0,
+                       self.shape - 1)
+
+    def _flat(self, ijk: np.ndarray) -> np.ndarray:
+        return ijk[..., 0] + self.shape[0] * (ijk[..., 1] + self.shape[1] * ijk[..., 2])
+
+    def _boxes(self, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(item, flat cell) for every cell of each item's box of cells."""
+        span = last - first + 1
+        count = span.prod(axis=1)
+        item = np.repeat(np.arange(len(first)), count)
+        k = np.arange(len(item)) - np.repeat(np.cumsum(count) - count, count)
+        s = span[item]
+        local = np.stack([k % s[:, 0], (k // s[:, 0]) % s[:, 1], k // (s[:, 0] * s[:, 1])], axis=1)
+        return item, self._flat(first[item] + local)
+
+    def _table(self, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tri, flat = self._boxes(first, last)
+        order = np.argsort(flat, kind="stable")
+        cells = int(self.shape.prod())
+        return np.searchsorted(flat[order], np.arange(cells + 1)), tri[order]
+
+    def crosses(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether each segment a[i] -> b[i] crosses a triangle."""
+        seg, flat = self._boxes(self._cells(np.minimum(a, b)), self._cells(np.maximum(a, b)))
+        length = self.start[flat + 1] - self.start[flat]
+        pair_seg = np.repeat(seg, length)
+        offset = np.arange(len(pair_seg)) - np.repeat(np.cumsum(length) - length, length)
+        pair_tri = self.entries[np.repeat(self.start[flat], length) + offset]
+        hit = np.zeros(len(a), dtype=bool)
+        for lo in range(0, len(pair_seg), self.CHUNK):
+            s, t = pair_seg[lo:lo + self.CHUNK], pair_tri[lo:lo + self.CHUNK]
+            hit[s[self._hits(a[s], b[s], self.tri[t])]] = True
+        return hit
+
+    @staticmethod
+    def _hits(a: np.ndarray, b: np.ndarray, tri: np.ndarray) -> np.ndarray:
+        d = b - a
+        e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        q = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, q)
+        ok = np.abs(det) > 1e-30
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        s = a - tri[:, 0]
+        u = np.einsum("ij,ij->i", s, q) * inv
+        r = np.cross(s, e1)
+        v = np.einsum("ij,ij->i", d, r) * inv
+        t = np.einsum("ij,ij->i", e2, r) * inv
+        return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
 
 
 def _points_array(points: np.ndarray) -> np.ndarray:
