@@ -47,7 +47,7 @@ float boundary_face_share(const weir_sim *s, int64_t i)
 int boundary_set(weir_sim *s, weir_boundary *b)
 {
     if (b->n < 0 || b->n > INT32_MAX - 1
-        || (b->n > 0 && (!b->pos || !b->normal || !b->spacing || !b->mass))) {
+        || (b->n > 0 && (!b->pos || !b->normal || !b->area || !b->mass))) {
         weir_set_error("boundary: %lld particles or NULL arrays", (long long)b->n);
         return 1;
     }
@@ -61,9 +61,9 @@ int boundary_set(weir_sim *s, weir_boundary *b)
         return 0;
     }
     for (int64_t i = 0; i < b->n; i++)
-        if (!(b->spacing[i] > 0.0f)) {
-            weir_set_error("boundary: particle %lld has spacing %g, must be > 0", (long long)i,
-                           (double)b->spacing[i]);
+        if (!(b->area[i] > 0.0f)) {
+            weir_set_error("boundary: particle %lld has area %g, must be > 0", (long long)i,
+                           (double)b->area[i]);
             return 1;
         }
     if (grid_sort_boundary(s, &s->bnd) || surface_set(s, &s->bnd))

@@ -6,10 +6,11 @@
  * weighting), in the density and the pressure force alike; non-penetration
  * comes from direct forcing inside the correction loop. Where the
  * description leaves it open we chose:
- * the mass is m (s_b / d)^2 for a sampling of nominal spacing s_b, i.e. the
- * mass per area of a frozen fluid layer at the fluid spacing d (with the
- * plain fluid mass, a sampling at s_b = 0.75 d reads 12 % too dense next to
- * the wall and the baseline blew up on the CBD scene);
+ * the mass is m A_b / d^2, A_b the surface area a particle stands for (the
+ * square of its obstacle's nominal spacing, weir.solids), i.e. the mass per
+ * area of a frozen fluid layer at the fluid spacing d (with the plain fluid
+ * mass, a sampling at 0.75 d reads 12 % too dense next to the wall and the
+ * baseline blew up on the CBD scene);
  * a fluid particle whose distance to the nearest boundary particle, along
  * that particle's normal, is below 2r is moved back out to 2r along the
  * normal (the boundary particles lie r inside the solid's surface, so this
@@ -23,16 +24,16 @@
 
 #include "internal.h"
 
-/* m (s_b / d)^2, s_b each particle's sampling spacing, times its share
- * inside the container (boundary.c) */
+/* m A_b / d^2, A_b each particle's area, times its share inside the
+ * container (boundary.c) */
 static void ihmsen_masses(weir_sim *s)
 {
     const double d = 2.0 * s->prm.particle_radius, m = s->prm.mass;
-    const float *spacing = s->bnd.spacing;
+    const float *area = s->bnd.area;
     float *mass = s->bnd.mass;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < s->bnd.n; i++)
-        mass[i] = (float)(m * ((double)spacing[i] / d) * ((double)spacing[i] / d))
+        mass[i] = (float)(m * (double)area[i] / (d * d))
                   * boundary_face_share(s, i);
 }
 

@@ -754,7 +754,7 @@ int grid_neighbors(weir_sim *s, const weir_particles *p)
 }
 
 /* Sort the boundary particles by z-order once (positions, normals and
- * spacings, in place) and record each cell's range in s->bstart. */
+ * areas, in place) and record each cell's range in s->bstart. */
 int grid_sort_boundary(weir_sim *s, weir_boundary *b)
 {
     grid_t *g = &s->grid;
@@ -776,7 +776,7 @@ int grid_sort_boundary(weir_sim *s, weir_boundary *b)
         permute_f(perm, b->pos + k * n, tmp, n, s->threads);
         permute_f(perm, b->normal + k * n, tmp, n, s->threads);
     }
-    permute_f(perm, b->spacing, tmp, n, s->threads);
+    permute_f(perm, b->area, tmp, n, s->threads);
     free(key);
     free(perm);
     free(tmp);

@@ -58,7 +58,7 @@ typedef struct {
     int64_t n;
     float *pos;               /* (3, n) boundary particles on the solid surfaces [m] */
     float *normal;            /* (3, n) unit normals pointing out of the solid */
-    float *spacing;           /* (n) nominal spacing of each particle's sampling [m] */
+    float *area;              /* (n) surface area each particle stands for [m^2] */
     float *mass;              /* (n) out: eq. (6) weighted mass, or the baseline's */
     int64_t ntri;             /* the solids' surface triangles, which fluid stays out of */
     float *tri;               /* (ntri, 9) their corners x, y, z three times [m] */

@@ -30,10 +30,13 @@ def block(nx, ny, nz, origin):
 
 
 def square_plane(spacing, z, lo=0.0, hi=0.5):
-    g = np.arange(lo, hi + 1e-9, spacing)
+    """Rows from lo to hi, both included, the spacing adjusted to fit; with
+    each sample's area (the third item, as weir.solids gives it)."""
+    n = max(1, round((hi - lo) / spacing))
+    g = np.linspace(lo, hi, n + 1)
     x, y = np.meshgrid(g, g, indexing="ij")
     pts = np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
-    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), ((hi - lo) / n) ** 2
 
 
 def hex_plane(spacing, z, lo=0.0, hi=0.5):
@@ -42,14 +45,14 @@ def hex_plane(spacing, z, lo=0.0, hi=0.5):
            for j, y in enumerate(rows)
            for xs in [np.arange(lo + (spacing / 2 if j % 2 else 0), hi + 1e-9, spacing)]]
     pts = np.vstack(pts)
-    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), spacing**2 * math.sqrt(3) / 2
 
 
 def sampled_plane(mode, z, lo=0.0, hi=0.5, seed=1):
     mesh = trimesh.Trimesh([[lo, lo, z], [hi, lo, z], [hi, hi, z], [lo, hi, z]],
                            [[0, 1, 2], [0, 2, 3]])
     pts, _ = sample_surface(mesh, EVEN, mode, seed)
-    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), EVEN**2  # as weir.solids has it
 
 
 PLANES = {"square": lambda z: square_plane(EVEN, z), "hex": lambda z: hex_plane(EVEN, z),
@@ -92,11 +95,12 @@ def test_layer_factor_is_the_kernel_over_a_plane():
 
 
 def test_masses_are_equation_6_times_the_layer_factor():
-    sim = Solver(params(), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=square_plane(EVEN, 0.1))
+    plane = square_plane(EVEN, 0.1)
+    sim = Solver(params(), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=plane)
     b = sim.boundary_pos
     inner = (b[0] > 0.1) & (b[0] < 0.4) & (b[1] > 0.1) & (b[1] < 0.4)
     # rho_n of a square lattice: W(0) + 4 W(s) + 4 W(sqrt(2) s) + ... within h
-    g = np.arange(-3, 4) * EVEN
+    g = np.arange(-3, 4) * math.sqrt(plane[2])
     gx, gy = np.meshgrid(g, g)
     w, _ = kernel(np.hypot(gx, gy).ravel(), H)
     assert np.allclose(sim.boundary_mass[inner], 0.7 * 1000.0 / w.sum(), rtol=1e-4)
@@ -158,19 +162,38 @@ def rest_on_plane(method, plane, g, seconds=1.0):
     return first, last.max_speed, (p[bottom, 2].mean() - z0) / D
 
 
+RESTING = [("nie", "square"), ("nie", "even"), ("nie", "random"), ("ihmsen", "square")]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("method,sampling", [("nie", "square"), ("nie", "even"),
-                                             ("nie", "random"), ("ihmsen", "square")])
+@pytest.mark.parametrize("method,sampling", RESTING)
 def test_a_block_rests_on_a_sampled_plane(method, sampling):
-    """Measured: first step 0.02-0.08 m/s, after 1 s 0.06-0.09 m/s, the bottom
-    layer 0.93-0.98 of the rest spacing above the plane (gravity compresses
-    it). The baseline's unweighted masses follow an irregular sampling's
-    density (test_baseline_masses_follow_the_sampling), and kick the block
-    at 0.1-1.2 m/s there."""
+    """Measured: first step 0.02-0.08 m/s, after 1 s 0.06-0.11 m/s (a tank
+    without solids: 0.08, the free surface settling), the bottom layer
+    0.95-1.0 of the rest spacing above the plane (gravity compresses it).
+    The baseline's unweighted masses follow an irregular sampling's density
+    (test_baseline_masses_follow_the_sampling): the even sampling kicks the
+    block at 0.5 m/s, a random one blows it up (340 m/s in the first step)."""
     first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81)
     assert first < 0.1
     assert last < 0.12
     assert 0.9 < gap < 1.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method,sampling", RESTING)
+def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
+    """g = 0: what moves is the sampling's own kick. Measured: on a square
+    sampling 0.009 m/s in the first step and 0.006 after 1 s, the gap d;
+    on the even sampling 0.02-0.04 and 0.007; on a random one 0.08 and 0.02
+    (the first layers' densities vary by 0.05 %, which PCISPH's stiffness
+    turns into pressures of 700 Pa), and the block drifts up to 0.2 d away."""
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0)
+    if sampling == "square":
+        assert first < 0.05 and last < 0.02
+        assert 0.95 < gap < 1.07
+    assert first < 0.1
+    assert last < 0.03
 
 
 def bake_scene(tmp_path, text, method, seconds, sampling=None):

@@ -204,10 +204,11 @@ class Solver:
     velocities : (n, 3) array_like, m/s, optional (zero)
     ids : (n,) int array_like, optional (0 .. n-1)
     boundary : tuple, optional
-        ``(points, normals)`` or ``(points, normals, spacing)``: boundary
+        ``(points, normals)`` or ``(points, normals, area)``: boundary
         particles on solid surfaces (nb, 3) in m, their outward unit normals
-        (nb, 3), and the nominal spacing of their sampling in m, one number
-        or (nb,) (default 0.75 d; the baseline's masses follow it). They are
+        (nb, 3), and the surface area each stands for in m^2, one number or
+        (nb,) (default (0.75 d)^2, a square sampling at 0.75 d; the
+        baseline's masses follow it). They are
         sorted in z-order once; ``boundary_pos``, ``boundary_normal`` (3, nb)
         and ``boundary_mass`` (nb,) hold them.
     surface : tuple, optional
@@ -255,24 +256,24 @@ class Solver:
         if boundary is None:
             boundary = (np.zeros((0, 3)), np.zeros((0, 3)))
         if len(boundary) not in (2, 3):
-            raise WeirError("boundary: expected (points, normals) or (points, normals, spacing)")
+            raise WeirError("boundary: expected (points, normals) or (points, normals, area)")
         points, normals = (np.asarray(a, dtype=np.float64) for a in boundary[:2])
         nb = points.shape[0] if points.ndim == 2 else -1
         if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
             raise WeirError(f"boundary: expected points and normals of shape (nb, 3), got "
                             f"{points.shape} and {normals.shape}")
-        spacing = boundary[2] if len(boundary) == 3 else 0.75 * self.params.spacing
-        spacing = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (nb,))
+        area = boundary[2] if len(boundary) == 3 else (0.75 * self.params.spacing) ** 2
+        area = np.broadcast_to(np.asarray(area, dtype=np.float64), (nb,))
         # The C side keeps pointers to these arrays: private, shown read-only.
         self._bpos = np.ascontiguousarray(points.T, dtype=np.float32)
         self._bnormal = np.ascontiguousarray(normals.T, dtype=np.float32)
-        self._bspacing = np.ascontiguousarray(spacing, dtype=np.float32)
+        self._barea = np.ascontiguousarray(area, dtype=np.float32)
         self._bmass = np.zeros(nb, np.float32)
         b = ffi.new("weir_boundary *")
         b.n = nb
         b.pos = _ptr("float *", "boundary_pos", self._bpos, np.float32, (3, nb))
         b.normal = _ptr("float *", "boundary_normal", self._bnormal, np.float32, (3, nb))
-        b.spacing = _ptr("float *", "boundary_spacing", self._bspacing, np.float32, (nb,))
+        b.area = _ptr("float *", "boundary_area", self._barea, np.float32, (nb,))
         b.mass = _ptr("float *", "boundary_mass", self._bmass, np.float32, (nb,))
         if surface is None:
             surface = (np.zeros((0, 3, 3)), np.zeros((0, 7, 3)), np.zeros(0, dtype=bool))

@@ -103,8 +103,10 @@ class Solids:
         Returns
         -------
         points, normals : (nb, 3) float64 arrays, m and unit
-        spacing : (nb,) float64 array, m
-            The nominal spacing of each particle's obstacle sampling.
+        area : (nb,) float64 array, m^2
+            The surface area each particle stands for, as the baseline's
+            masses take it: its obstacle's spacing squared, scaled where the
+            move into the solid shrank or stretched the surface.
 
         Raises
         ------
@@ -115,8 +117,8 @@ class Solids:
         parts = [self._prepared(i) for i in range(len(self.scene.obstacles))]
         if not parts:
             return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
-        points, normals, spacing = (np.concatenate(a) for a in zip(*parts))
-        return points, normals, spacing
+        points, normals, area = (np.concatenate(a) for a in zip(*parts))
+        return points, normals, area
 
     def surface(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The obstacles' triangles that reach into the container, for
@@ -147,7 +149,7 @@ class Solids:
         # samples against a wall still cover its surface there: the wall does
         self._check_coverage(index, raw, s)
         points, keep, stretch = self._inward(index, points, normals)
-        return points[keep], normals[keep], s * stretch[keep]
+        return points[keep], normals[keep], (s * stretch[keep]) ** 2
 
     def _on_reachable_faces(self, index: int, points: np.ndarray,
                             normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,9 +191,10 @@ class Solids:
         curved surface the inner surface is smaller (convex) or larger
         (concave) than the outer one; each
         sample's spacing is scaled by how far its neighbours moved together
-        or apart, so that it still tells the area the sample stands for, and
-        on a part thinner than 2r by how close the other face came (the
-        baseline's masses follow the spacing; eq. (5) sees all this itself).
+        or apart, and on a part thinner than 2r by how close the other face
+        came, so that the square of the factor scales the area the sample
+        stands for (the baseline's masses follow it; eq. (5) sees all this
+        itself).
 
         Returns the moved points, which to keep, and their spacing factors.
         """
