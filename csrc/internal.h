@@ -162,6 +162,9 @@ float simd_wsum(const float *x, const float *y, const float *z, const uint16_t *
 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
                    const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
                    float s[3]);
+void simd_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
+                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                        int axis, float plane, float s[3], float *pw);
 void simd_xsph_sum(const float *x, const float *y, const float *z, const float *vx,
                    const float *vy, const float *vz, const uint16_t *nb, int32_t k0, int32_t k1,
                    int64_t i, const kernel_t *ker, float s[6]);

@@ -455,26 +455,27 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
                     bsy += f * dy;
                     bsz += f * dz;
                 }
-                float sum[3];
-                if (simd)
+                float sum[3], gw[3], pw = pi;
+                walls_gradient(s, x[i], y[i], z[i], gw);
+                const int walled = gw[0] != 0.0f || gw[1] != 0.0f || gw[2] != 0.0f
+                                   || boff[i + 1] > boff[i];
+                int axis = -1;
+                float plane = 0.0f;
+                if (walled)
+                    nearest_face(s, x[i], y[i], z[i], &axis, &plane);
+                if (simd && walled)
+                    simd_grad_wall_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker,
+                                       axis, plane, sum, &pw);
+                else if (simd)
                     simd_grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, sum);
                 else
                     scalar_grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker,
                                     sum);
-                float gw[3];
-                walls_gradient(s, x[i], y[i], z[i], gw);
-                const int walled = gw[0] != 0.0f || gw[1] != 0.0f || gw[2] != 0.0f
-                                   || boff[i + 1] > boff[i];
-                float pw = pi;
-                if (walled) {
-                    int axis = -1;
-                    float plane = 0.0f;
-                    nearest_face(s, x[i], y[i], z[i], &axis, &plane);
+                if (walled && !simd)
                     pw = axis >= 0 ? ghost_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
                                                     i - first, &ker, axis, plane)
                                    : shepard_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
                                                       i - first, &ker);
-                }
                 const float cw = (pi + pw) * inv_rho02;
                 ax[i] = -c * sum[0] + cw * (gw[0] - bsx);
                 ay[i] = -c * sum[1] + cw * (gw[1] - bsy);

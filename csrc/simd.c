@@ -9,6 +9,7 @@
  * thread count. The tail of a list is a masked gather whose idle lanes read
  * nothing and take particle i's own values, so they see r = 0 and add nothing.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -76,10 +77,14 @@ AVX2 float simd_wsum(const float *x, const float *y, const float *z, const uint1
     return w0 + hsum(acc);
 }
 
-/* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8)) */
-AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
-                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
-                        const kernel_t *ker, float s[3])
+/* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8));
+ * with wall set, also *pw = the Shepard average of the pressures, over the
+ * neighbours' mirror images across the plane x[axis] = plane if axis >= 0
+ * (pcisph.c's shepard_pressure and ghost_pressure, from the same gathers). */
+AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z,
+                                  const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
+                                  int64_t i, const kernel_t *ker, int wall, int axis,
+                                  float plane, float s[3], float *pw)
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
     const __m256 pi = _mm256_set1_ps(pr[i]), zero = _mm256_setzero_ps();
@@ -87,12 +92,15 @@ AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const fl
     const __m256 l_h = _mm256_set1_ps(ker->l_h), one = _mm256_set1_ps(1.0f);
     const __m256 half = _mm256_set1_ps(0.5f), three = _mm256_set1_ps(3.0f);
     const __m256 two = _mm256_set1_ps(2.0f);
-    __m256 sx = zero, sy = zero, sz = zero;
+    const float xa = axis == 0 ? x[i] : (axis == 1 ? y[i] : z[i]);
+    const __m256 gap2 = _mm256_set1_ps(2.0f * (xa - plane));
+    __m256 sx = zero, sy = zero, sz = zero, ws = zero, ps = zero;
     for (int32_t k = k0; k < k1; k += 8) {
         lanes l = load_lanes(x, y, z, nb, k, k1, xi, yi, zi);
         __m256 dx = l.dx, dy = l.dy, dz = l.dz;
         __m256 pj = _mm256_mask_i32gather_ps(zero, pr, l.j, l.m, 4);
-        __m256 r = _mm256_sqrt_ps(dx * dx + dy * dy + dz * dz), q = r * inv_h, a = one - q;
+        __m256 r2 = dx * dx + dy * dy + dz * dz;
+        __m256 r = _mm256_sqrt_ps(r2), q = r * inv_h, a = one - q;
         __m256 inner = l_h2 * (three * q - two), outer = zero - l_h * a * a / r;
         __m256 g = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, half, _CMP_LE_OQ));
         __m256 live = _mm256_and_ps(_mm256_cmp_ps(q, one, _CMP_LT_OQ),
@@ -101,10 +109,39 @@ AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const fl
         sx += f * dx;
         sy += f * dy;
         sz += f * dz;
+        if (wall) {
+            __m256 rw = r;
+            if (axis >= 0) {  /* x_i - mirror(x_j) along the axis: 2 (x_i - plane) - d */
+                __m256 d = axis == 0 ? dx : (axis == 1 ? dy : dz), m = gap2 - d;
+                rw = _mm256_sqrt_ps(r2 - d * d + m * m);
+            }
+            __m256 w = _mm256_and_ps(kernel_w8(rw, ker), l.m);
+            ws += w;
+            ps += w * pj;
+        }
     }
     s[0] = hsum(sx);
     s[1] = hsum(sy);
     s[2] = hsum(sz);
+    if (wall) {
+        float w0 = axis >= 0 ? kernel_w(ker, fabsf(2.0f * (xa - plane))) : ker->w0;
+        float wsum = w0 + hsum(ws);
+        *pw = wsum > 0.0f ? (w0 * pr[i] + hsum(ps)) / wsum : pr[i];
+    }
+}
+
+AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const float *pr,
+                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
+                        const kernel_t *ker, float s[3])
+{
+    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 0, -1, 0.0f, s, NULL);
+}
+
+AVX2 void simd_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
+                             const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
+                             const kernel_t *ker, int axis, float plane, float s[3], float *pw)
+{
+    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 1, axis, plane, s, pw);
 }
 
 /* s[0..2] = sum of (v_j - v_i) W_ij (XSPH), s[3..5] = sum of (x_i - x_j) W_ij
@@ -163,6 +200,14 @@ void simd_xsph_sum(const float *x, const float *y, const float *z, const float *
                    int64_t i, const kernel_t *ker, float s[6])
 {
     memset(s, 0, 6 * sizeof(float));
+}
+
+void simd_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
+                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
+                        int axis, float plane, float s[3], float *pw)
+{
+    s[0] = s[1] = s[2] = 0.0f;
+    *pw = pr[i];
 }
 
 int simd_available(void)

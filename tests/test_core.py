@@ -173,20 +173,29 @@ def _has_avx2():
     return cpuinfo.exists() and " avx2" in cpuinfo.read_text()
 
 
-def test_vector_and_scalar_neighbour_sums_agree(monkeypatch):
-    """simd.c's AVX2 sums (density, pressure force, XSPH, surface tension)
-    add the scalar loops' kernel values in another order: one step of each
-    path must agree to rounding, and on an AVX2 CPU differ in the last bits
-    (else the vector path did not run)."""
+@pytest.mark.parametrize("solid", [False, True])
+def test_vector_and_scalar_neighbour_sums_agree(monkeypatch, solid):
+    """simd.c's AVX2 sums (density, pressure force with the walls' and
+    solids' pressure, XSPH, surface tension) add the scalar loops' kernel
+    values in another order: one step of each path must agree to rounding,
+    and on an AVX2 CPU differ in the last bits (else the vector path did not
+    run). With a solid, a sampled plane through the block's middle."""
     d = H / 2
     axes = [d / 2 + d * np.arange(k) for k in (20, 12, 10)]
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     pts += np.random.default_rng(3).uniform(-0.05 * d, 0.05 * d, pts.shape)
+    plane = None
+    if solid:
+        g = np.arange(0.0, 20 * d, 0.75 * d)
+        gx, gy = np.meshgrid(g, g[g < 12 * d], indexing="ij")
+        plane = (np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, 5.25 * d)],
+                 np.tile([0.0, 0.0, 1.0], (gx.size, 1)))
+        pts = pts[np.abs(pts[:, 2] - 5.25 * d) > d]
     runs = {}
     for simd in ("0", "1"):
         monkeypatch.setenv("WEIR_SIMD", simd)
         sim = Solver(_params(threads=2, viscosity=0.05, surface_tension=0.5,
-                             min_iterations=2, max_iterations=2), pts)
+                             min_iterations=2, max_iterations=2), pts, boundary=plane)
         sim.step()
         runs[simd] = sim
     a, b = runs["0"], runs["1"]
