@@ -275,6 +275,35 @@ def test_fluid_inside_or_against_an_obstacle_is_left_out(scene_dict, write_scene
     assert written["particles"] == SMALL_SCENE_PARTICLES - 56
 
 
+def test_leaks_count_a_particle_that_went_in_and_out_within_a_frame(
+        scene_dict, write_scene, tmp_path, monkeypatch):
+    """A particle put into a solid for one step of frame 1 and back where it
+    was the next step ends the frame outside, where it started: only a test
+    of every step sees it. Frame 2 has no such particle."""
+    from weir import core
+    centre = np.array([0.15, 0.15, 0.2], dtype=np.float32)
+    scene_dict["obstacle"] = [{"shape": "sphere", "scale": [0.2, 0.2, 0.2],
+                               "translation": centre.tolist()}]
+    real, calls, saved = core.Solver.step, [0], np.zeros(3, np.float32)
+
+    def step(self):
+        st = real(self)
+        calls[0] += 1
+        i = int(np.flatnonzero(self.ids == 0)[0])
+        if calls[0] == 3:
+            saved[:] = self.pos[:, i]
+            self.pos[:, i] = centre
+        elif calls[0] == 4:
+            self.pos[:, i] = saved
+        return st
+
+    monkeypatch.setattr(core.Solver, "step", step)
+    result = bake(load_scene(write_scene(scene_dict)), tmp_path / "out", frames=2, threads=1,
+                  progress=False)
+    assert result.status == "complete"
+    assert [s.leaks for s in result.stats] == [1, 0]
+
+
 def test_fluid_only_inside_an_obstacle_is_refused(scene_dict, write_scene, run_weir, tmp_path):
     scene_dict["obstacle"] = [{"shape": "box", "scale": [0.5, 0.5, 0.6],
                                "translation": [0.15, 0.15, 0.2]}]

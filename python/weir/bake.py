@@ -86,8 +86,8 @@ class FrameStats:
         particles with boundary neighbours.
     leaks : int
         Fluid particles inside a solid obstacle at the end of the frame, or
-        whose path over the frame, taken as straight, crossed a solid's
-        surface (through a thin one to its other side).
+        that crossed a solid's surface in one of its steps (into it, or
+        through a thin one to its other side).
     kept_out : int
         Times in the frame's steps that a fluid particle reached a solid's
         surface and was put back outside it (the solids' safety net).
@@ -397,12 +397,19 @@ class _Bake:
         """Step through one frame and write it; False if stopped before its end."""
         start = time.perf_counter()
         records = []
-        before = self._positions_by_id() if self.inside else None
+        crossed = None
+        if self.inside:
+            crossed = np.zeros(self.solver.n, dtype=bool)
+            before = self._positions_by_id()
         for _ in range(self.scene.steps_per_frame):
             if self.stop.is_set():
                 return False
             records.append(self._step(frame))
-        leaks = self._leaks(before)
+            if crossed is not None:
+                after = self._positions_by_id()
+                crossed |= self.inside.crossed(before, after)
+                before = after
+        leaks = int((crossed | self.inside.contains(before)).sum()) if self.inside else 0
         stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
         written = time.perf_counter()
         self.outputs[str(frame)] = self._write_frame(frame)
@@ -430,17 +437,10 @@ class _Bake:
             scene_hash=self.hash, threads=self.scene.simulation.threads))
 
     def _positions_by_id(self) -> np.ndarray:
-        """(n, 3) positions in id order."""
-        return self.solver.positions()[np.argsort(self.solver.ids)]
-
-    def _leaks(self, before: np.ndarray | None) -> int:
-        """Fluid particles inside a solid at the end of the frame, or whose
-        path over the frame, taken as straight, crossed a solid's surface
-        (through a thin one, or in and out again)."""
-        if before is None:
-            return 0
-        after = self._positions_by_id()
-        return int((self.inside.contains(after) | self.inside.crossed(before, after)).sum())
+        """(n, 3) positions in id order (ids are 0 .. n-1)."""
+        out = np.empty((self.solver.n, 3))
+        out[self.solver.ids] = self.solver.positions()
+        return out
 
     def _step(self, frame: int):
         self.steps += 1

@@ -792,7 +792,9 @@ class SegmentCrossings:
         self.origin = tri.reshape(-1, 3).min(axis=0)
         extent = np.maximum(tri.reshape(-1, 3).max(axis=0) - self.origin, 1e-12)
         size = np.ptp(tri, axis=1).max(axis=1)
-        self.cell = float(max(np.median(size), float(extent.max()) / 64.0, 1e-9))
+        # about a triangle per cell, between 32 and 96 cells along the longest axis
+        span = float(extent.max())
+        self.cell = float(max(np.clip(np.median(size), span / 96.0, span / 32.0), 1e-9))
         self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
         first, last = self._cells(tri.min(axis=1)), self._cells(tri.max(axis=1))
         self.start, self.entries = self._table(first, last)

@@ -429,10 +429,10 @@ def _table1(name: str, scene: Scene, samplings: tuple[str, ...],
     return ["## Time per step (the paper's Table 1)", "", _row(head),
             _row(["---"] * 2 + ["---:"] * (len(head) - 2)), *map(_row, rows), "",
             "s/step: mean over the frames of the frame's solver wall time / its steps "
-            "(writing excluded; the per-frame leak test included). "
+            "(writing excluded; the leak tests of each step included). "
             f"{m[0]} / {m[1]}: the baseline's time over the paper's method's (> 1: the paper's "
             "method is faster), over the frames both bakes finished. Iterations: mean PCISPH corrections per step. Max leaks: most "
-            "fluid particles inside a solid in any frame. Near-boundary error: mean over the "
+            "fluid particles that leaked in any frame (see Leaks). Near-boundary error: mean over the "
             "steps of the mean |rho - rho0| / rho0 of fluid particles with boundary neighbours. "
             "The paper's Table 1 is single-threaded and averaged over 30k steps; see Threads "
             "above, and expect noise on short bakes. "
@@ -442,8 +442,9 @@ def _table1(name: str, scene: Scene, samplings: tuple[str, ...],
             f"Solver phases only (sort, neighbours, forces, solve, integrate) per step, "
             f"{m[0]} / {m[1]}: {phase_text}.", "",
             "![Time per step and PCISPH iterations per frame](time_per_step.png)", "",
-            "## Leaks", "", "Fluid particles inside a solid obstacle at the end of each frame.",
-            "", "![Fluid particles inside solids per frame](leaks.png)", ""]
+            "## Leaks", "", "Fluid particles inside a solid obstacle at the end of each frame, or that "
+            "crossed a solid's surface in one of its steps.",
+            "", "![Fluid particles that leaked, per frame](leaks.png)", ""]
 
 
 def _speed_ratio(a: Run, b: Run, times: str = "seconds_per_step") -> str:
@@ -573,7 +574,7 @@ def _write_plots(out: Path, runs: list[Run], scene: Scene) -> None:
         ax.set_title(f"{name}: {title}")
         _save(fig, out / f"{key}.png")
 
-    counts("leaks", "fluid particles inside solids (count)", "leaks")
+    counts("leaks", "fluid particles that leaked (count)", "leaks")
 
     fig = figure()
     ax = fig.subplots()
