@@ -302,6 +302,38 @@ translation = [0.25, 0.25, 0.15]
     assert speeds.max() < 5.0
 
 
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_a_ball_of_water_on_a_mesh_sampled_at_its_vertices_does_not_leak(method, tmp_path):
+    """Point 4: "vertices" sampling too. An icosphere of radius 0.1 m with
+    642 vertices (0.56 d apart), sampled at them. Measured: 0 inside, at
+    most 3.7-3.9 m/s. (With 2562 vertices the baseline's unweighted masses,
+    which take the obstacle's spacing, not the vertices', reach 8.6 m/s.)"""
+    trimesh.creation.icosphere(3, 0.08).export(tmp_path / "ball.obj")
+    trimesh.creation.icosphere(3, 0.1).export(tmp_path / "rock.obj")
+    text = """
+[simulation]
+particle_radius = 0.0125
+time_step = 0.001
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.5, 0.6]
+[[fluid_mesh]]
+mesh = "ball.obj"
+translation = [0.25, 0.25, 0.42]
+velocity = [0.0, 0.0, -2.0]
+[[obstacle]]
+mesh = "rock.obj"
+sampling = "vertices"
+translation = [0.25, 0.25, 0.15]
+"""
+    _, obstacles, speeds, inside = bake_scene(tmp_path, text, method, 0.5)
+    assert len(obstacles.boundary()[0]) == 642
+    assert inside == 0
+    assert speeds.max() < 5.0
+
+
 PLATE_JET = """
 [simulation]
 particle_radius = 0.0125
