@@ -7,7 +7,8 @@
  * comes from direct forcing inside the correction loop. Where the
  * description leaves it open we chose:
  * the mass is m A_b / d^2, A_b the surface area a particle stands for (the
- * square of its obstacle's nominal spacing, weir.solids), i.e. the mass per
+ * square of its obstacle's nominal spacing, or the mesh's area per vertex
+ * for "vertices" sampling: weir.solids), i.e. the mass per
  * area of a frozen fluid layer at the fluid spacing d (with the plain fluid
  * mass, a sampling at 0.75 d reads 12 % too dense next to the wall and the
  * baseline blew up on the CBD scene);

@@ -305,13 +305,16 @@ translation = [0.25, 0.25, 0.15]
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["nie", "ihmsen"])
-def test_a_ball_of_water_on_a_mesh_sampled_at_its_vertices_does_not_leak(method, tmp_path):
+@pytest.mark.parametrize("subdivisions,vertices", [(3, 642), (4, 2562)])
+def test_a_ball_of_water_on_a_mesh_sampled_at_its_vertices_does_not_leak(
+        method, subdivisions, vertices, tmp_path):
     """Point 4: "vertices" sampling too. An icosphere of radius 0.1 m with
-    642 vertices (0.56 d apart), sampled at them. Measured: 0 inside, at
-    most 3.7-3.9 m/s. (With 2562 vertices the baseline's unweighted masses,
-    which take the obstacle's spacing, not the vertices', reach 8.6 m/s.)"""
+    642 or 2562 vertices (0.56 or 0.28 d apart), sampled at them. Measured:
+    0 inside, at most 3.7-3.9 m/s. The baseline's masses take the mesh's
+    area per vertex; with the obstacle's spacing instead, 2562 vertices
+    stood for 7 times too much fluid and threw the ball at 8.6 m/s."""
     trimesh.creation.icosphere(3, 0.08).export(tmp_path / "ball.obj")
-    trimesh.creation.icosphere(3, 0.1).export(tmp_path / "rock.obj")
+    trimesh.creation.icosphere(subdivisions, 0.1).export(tmp_path / "rock.obj")
     text = """
 [simulation]
 particle_radius = 0.0125
@@ -329,7 +332,7 @@ sampling = "vertices"
 translation = [0.25, 0.25, 0.15]
 """
     _, obstacles, speeds, inside = bake_scene(tmp_path, text, method, 0.5)
-    assert len(obstacles.boundary()[0]) == 642
+    assert len(obstacles.boundary()[0]) == vertices
     assert inside == 0
     assert speeds.max() < 5.0
 

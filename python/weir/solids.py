@@ -105,7 +105,8 @@ class Solids:
         points, normals : (nb, 3) float64 arrays, m and unit
         area : (nb,) float64 array, m^2
             The surface area each particle stands for, as the baseline's
-            masses take it: its obstacle's spacing squared, scaled where the
+            masses take it: its obstacle's spacing squared (for "vertices"
+            sampling, the mesh's area over its vertices), scaled where the
             move into the solid shrank or stretched the surface.
 
         Raises
@@ -149,7 +150,10 @@ class Solids:
         # samples against a wall still cover its surface there: the wall does
         self._check_coverage(index, raw, s)
         points, keep, stretch = self._inward(index, points, normals)
-        return points[keep], normals[keep], (s * stretch[keep]) ** 2
+        area = s * s
+        if obstacle.sampling == "vertices":  # the mesh sets the density, not the spacing
+            area = self.meshes[index].area / len(raw)
+        return points[keep], normals[keep], area * stretch[keep] ** 2
 
     def _on_reachable_faces(self, index: int, points: np.ndarray,
                             normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
