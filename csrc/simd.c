@@ -1,7 +1,8 @@
-/* simd.c: the fluid neighbour sums of pcisph.c (density, pressure force,
- * XSPH and surface tension), eight neighbours at a time with AVX2 gathers,
- * for CPUs that have AVX2 (checked once, at run time: the rest of the core
- * is built for x86-64-v2). Set WEIR_SIMD=0 to use the scalar loops.
+/* simd.c: the fluid neighbour sums of pcisph.c (density, pressure force with
+ * the pressure the walls and solids take, XSPH and surface tension), eight
+ * neighbours at a time with AVX2 gathers, for CPUs that have AVX2 (checked
+ * once, at run time: the rest of the core is built for x86-64-v2). Set
+ * WEIR_SIMD=0 to use the scalar loops.
  *
  * They compute what the scalar loops in pcisph.c do, kernel for kernel, but
  * add in a different order, so the last bits of a sum differ from the
