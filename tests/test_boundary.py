@@ -477,6 +477,22 @@ def test_inside_open_mesh_uses_winding_number():
     assert result.tolist() == [True] * len(INSIDE) + [False] * len(OUTSIDE)
 
 
+def test_an_open_cup_has_no_inside_for_the_leak_metric():
+    """A box without its top is a cup: fluid may stand in it. The winding
+    number calls its inner part inside; the leak metric's closed-only test
+    does not, and still sees a crossing of its walls."""
+    box = trimesh.creation.box(extents=[0.2, 0.2, 0.2])
+    cup = trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5])
+    assert not cup.is_watertight
+    with pytest.warns(UserWarning):
+        inside = Inside([cup])
+    deep = np.array([[0.0, 0.0, -0.05]])
+    assert inside.contains(deep).tolist() == [True]
+    assert inside.contains(deep, closed_only=True).tolist() == [False]
+    assert inside.crossed(np.array([[0.15, 0.0, -0.05]]), deep).tolist() == [True]
+    assert inside.crossed(np.array([[0.0, 0.0, 0.15]]), deep).tolist() == [False]
+
+
 def test_inside_union_of_meshes(tmp_path: Path):
     write(sphere(), tmp_path / "ball.obj")
     obstacles = [Obs(mesh="ball.obj"), Obs(mesh="ball.obj", translation=(1.0, 0.0, 0.0))]

@@ -85,9 +85,9 @@ class FrameStats:
         Mean over the steps of the mean |rho - rho0| / rho0 of the fluid
         particles with boundary neighbours.
     leaks : int
-        Fluid particles inside a solid obstacle at the end of the frame, or
-        that crossed a solid's surface in one of its steps (into it, or
-        through a thin one to its other side).
+        Fluid particles inside a solid obstacle (a watertight one) at the
+        end of the frame, or that crossed an obstacle's surface in one of
+        its steps (into it, or through a thin one to its other side).
     kept_out : int
         Times in the frame's steps that a fluid particle reached a solid's
         surface and was put back outside it (the solids' safety net).
@@ -409,7 +409,8 @@ class _Bake:
                 after = self._positions_by_id()
                 crossed |= self.inside.crossed(before, after)
                 before = after
-        leaks = int((crossed | self.inside.contains(before)).sum()) if self.inside else 0
+        leaks = (int((crossed | self.inside.contains(before, closed_only=True)).sum())
+                 if self.inside else 0)
         stats = _frame_stats(frame, records, time.perf_counter() - start, leaks)
         written = time.perf_counter()
         self.outputs[str(frame)] = self._write_frame(frame)

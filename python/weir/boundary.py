@@ -710,6 +710,7 @@ class Inside:
         self.names = list(names)
         self.bounds = [np.asarray(m.bounds, dtype=np.float64) for m in self.meshes]
         self.tests = []
+        self.closed = [bool(m.is_watertight) for m in self.meshes]
         self._crossings: list | None = None
         for mesh, name in zip(self.meshes, self.names):
             if mesh.is_watertight:
@@ -724,12 +725,16 @@ class Inside:
         """The inside test of obstacles, loaded with ``load_mesh``."""
         return cls([load_mesh(o, scene_dir) for o in obstacles])
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
+    def contains(self, points: np.ndarray, closed_only: bool = False) -> np.ndarray:
         """Whether each point is inside any of the solids.
 
         Parameters
         ----------
         points : (n, 3) float array, m
+        closed_only : bool
+            Test the watertight meshes only: an open one (a cup, a sheet) is
+            a surface that fluid is kept off on both sides, and the space it
+            partly encloses is open to the fluid.
 
         Returns
         -------
@@ -737,7 +742,9 @@ class Inside:
         """
         points = _points_array(points)
         inside = np.zeros(len(points), dtype=bool)
-        for test, bounds in zip(self.tests, self.bounds):
+        for test, bounds, closed in zip(self.tests, self.bounds, self.closed):
+            if closed_only and not closed:
+                continue
             candidate = np.flatnonzero(~inside & np.all((points >= bounds[0])
                                                         & (points <= bounds[1]), axis=1))
             if len(candidate):
