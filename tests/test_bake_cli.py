@@ -399,6 +399,22 @@ def test_fluid_placed_too_tightly_blows_up_with_advice_that_fits(scene_dict, wri
         bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
 
 
+def test_a_blow_up_at_the_obstacles_names_them_and_the_fix(scene_dict, write_scene, tmp_path):
+    """The baseline on a random sampling reads 36 % too dense next to the
+    obstacle at step 1 (0.15 % in the mean): the advice names the
+    obstacles' sampling, not the fluid's spacing."""
+    from weir.errors import SimulationError
+    scene_dict["simulation"].update(method="ihmsen", particle_radius=0.0125, time_step=0.001)
+    scene_dict["container"]["max"] = [0.5, 0.3, 0.5]
+    scene_dict["fluid_box"] = [{"min": [0.0, 0.0, 0.0], "max": [0.5, 0.3, 0.3]}]
+    scene_dict["obstacle"] = [{"shape": "box", "scale": 0.15, "translation": [0.25, 0.15, 0.075],
+                               "sampling": "random"}]
+    with pytest.raises(SimulationError, match=r"blew up at frame 1 \(step 1,.*the fluid next to "
+                       r"the obstacles starts compressed .*use sampling = \"even\" or method = "
+                       r"\"nie\""):
+        bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
+
+
 DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"
 
 

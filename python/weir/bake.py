@@ -330,6 +330,7 @@ class _Bake:
         self.outputs: dict[str, dict[str, str]] = {}
         self.steps = 0
         self.first_compression = 0.0
+        self.first_near = (0.0, 0.0)  # step 1: mean error next to obstacles, mean compression
         self.first = 1
         self.resumed: list[dict[str, Any]] = []
         self.hash = state.scene_hash(scene.to_dict())
@@ -453,6 +454,7 @@ class _Bake:
         self.threads_used = st.threads
         if self.steps == 1:
             self.first_compression = st.max_density_error
+            self.first_near = (st.near_boundary_error, st.avg_density_error)
         if not math.isfinite(st.max_speed) or st.max_speed > self.limit:
             raise SimulationError(self._blow_up_message(frame, st.max_speed))
         return st
@@ -466,6 +468,15 @@ class _Bake:
                 f"t = {self.steps * p.time_step:.4g} s): max speed {speed:.4g} m/s exceeds "
                 f"{self.limit:.4g} m/s allowed by time_step {p.time_step:g} s (half the "
                 f"support radius {p.support_radius:g} m per step)")
+        near, avg = self.first_near
+        if (self.steps <= STARTING_STEPS and near > STARTING_COMPRESSION
+                and near > 5.0 * avg):
+            fix = ('sampling = "even" or method = "nie" (the baseline\'s masses follow an '
+                   'irregular sampling)' if p.method == "ihmsen"
+                   else 'sampling = "even" or a larger obstacle spacing')
+            return (f"{what}; the fluid next to the obstacles starts compressed "
+                    f"({100 * near:.3g} % on average in the first step): their boundary "
+                    f"particles stand for too much fluid there; use {fix}")
         if self.steps <= STARTING_STEPS and self.first_compression > STARTING_COMPRESSION:
             return (f"{what}; the fluid starts compressed ({100 * self.first_compression:.3g} % "
                     "in the first step): particles were placed closer than 2 particle_radius "
