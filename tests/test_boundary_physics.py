@@ -390,6 +390,12 @@ def test_an_obstacle_sampled_too_coarsely_is_refused(tmp_path):
                        r"'vertices' sampling leaves the surface point .* from the nearest "
                        r"boundary particle.*use sampling = \"even\""):
         solids.Solids(scene).boundary()
+    # already even, at too large a spacing: the fix is the spacing alone
+    path.write_text(PLATE_JET.format(dt=0.001, speed=3.0).replace(
+        'shape = "plate"', 'shape = "plate"\nspacing = 0.2'))
+    with pytest.raises(solids.SolidError, match=r"its 'even' sampling leaves .*so fluid would "
+                       r"pass through there; use a lower spacing \(now 0.2 m\)$"):
+        solids.Solids(load_scene(path)).boundary()
 
 
 def test_an_obstacle_outside_the_container_is_refused(tmp_path):

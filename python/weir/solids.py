@@ -268,8 +268,10 @@ class Solids:
                 f"{self.name(index)}: its {mode!r} sampling leaves the surface point "
                 f"({x:.3g}, {y:.3g}, {z:.3g}) m {worst:.3g} m from the nearest boundary "
                 f"particle, more than {MAX_HOLE:g} of the fluid spacing ({MAX_HOLE * d:.3g} m), "
-                "so fluid would pass through there; use sampling = \"even\" or a lower spacing "
-                f"(now {spacing:.3g} m)" + (", or a finer mesh" if mode == "vertices" else ""))
+                "so fluid would pass through there; use "
+                + ("" if mode == "even" else "sampling = \"even\" or ")
+                + f"a lower spacing (now {spacing:.3g} m)"
+                + (", or a finer mesh" if mode == "vertices" else ""))
 
     def carve(self, positions: np.ndarray) -> np.ndarray:
         """Which fluid particles stay: not inside an obstacle, nor closer than r
