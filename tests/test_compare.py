@@ -92,6 +92,22 @@ def test_report_has_table1_with_both_methods(sphere):
                                       rel=0.05)
 
 
+def test_report_counts_the_fluid_that_was_baked(tmp_path, monkeypatch):
+    """A sphere inside the fluid box: the fluid in it is left out, and both
+    tables give the count baked, the parameters also the scene's."""
+    monkeypatch.setenv("WEIR_CACHE_DIR", str(tmp_path / "cache"))
+    scene = dict(SCENE, obstacle=[{"shape": "sphere", "scale": 0.2,
+                                   "translation": [0.125, 0.2, 0.15]}])
+    with contextlib.redirect_stderr(io.StringIO()):
+        text = compare(load_scene(write(tmp_path, scene)), tmp_path / "out",
+                       samplings=("even",), frames=1).read_text(encoding="utf-8")
+    baked = {number(r["Fluid particles"]) for r in table(text, "Scene")}
+    assert len(baked) == 1 and 0 < baked.pop() < PARTICLES
+    row = next(r for r in table(text, "Parameter") if r["Parameter"] == "Fluid particles")
+    assert row["Value"].endswith(f"of the scene's {PARTICLES} (the rest lay inside or against "
+                                 "obstacles)")
+
+
 def test_report_has_settling_table(sphere):
     _, text, _ = sphere
     rows = table(text, "Sampling")

@@ -366,10 +366,15 @@ def _parameters(scene: Scene, runs: list[Run]) -> list[str]:
     threads_used = sorted({r.manifest.get("threads_used") for r in runs
                            if r.manifest.get("threads_used") is not None})
     total = sim.frames * scene.frame_time
+    baked = sorted({r.particles for r in runs if r.particles is not None})
+    fluid = f"{scene.particle_count:,}"
+    if baked and baked != [scene.particle_count]:  # the fluid inside obstacles left out
+        fluid = (f"{', '.join(f'{n:,}' for n in baked)} of the scene's {scene.particle_count:,} "
+                 "(the rest lay inside or against obstacles)")
     rows = [
         ("Scene file", f"`{scene.path}`" if scene.path else "(built in Python)"),
         ("Resolution", scene.resolution or "the file's own values"),
-        ("Fluid particles", f"{scene.particle_count:,}"),
+        ("Fluid particles", fluid),
         ("Particle radius r", f"{sim.particle_radius:g} m (spacing {scene.spacing:g} m, "
                               f"kernel support {4 * sim.particle_radius:g} m)"),
         ("Time step", f"{sim.time_step:g} s, {scene.steps_per_frame} steps per frame"),
