@@ -791,10 +791,7 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
         if obstacle.mesh is None:
             _fail(path, f"{label} needs a mesh file (mesh = \"solid.obj\") or a built-in shape "
                   f"(shape = one of {', '.join(json.dumps(s) for s in SHAPES)})")
-        mesh = (base / obstacle.mesh).resolve()
-        if not mesh.is_file():
-            _fail(path, f"{label} mesh {_show(obstacle.mesh)}: file not found "
-                  f"(looked for {mesh})")
+        mesh = _mesh_file(path, label, base, obstacle.mesh)
         resolved.append(dataclasses.replace(obstacle, mesh=str(mesh)))
     return tuple(resolved)
 
@@ -804,12 +801,20 @@ def _resolve_fluid_meshes(meshes: tuple[FluidMesh, ...],
     base = path.parent if path is not None else Path.cwd()
     resolved = []
     for i, fluid in enumerate(meshes, 1):
-        mesh = (base / fluid.mesh).expanduser().resolve()
-        if not mesh.is_file():
-            _fail(path, f"{_label('fluid_mesh', i)} mesh {_show(fluid.mesh)}: file not found "
-                  f"(looked for {mesh})")
+        mesh = _mesh_file(path, _label('fluid_mesh', i), base, fluid.mesh)
         resolved.append(dataclasses.replace(fluid, mesh=str(mesh)))
     return tuple(resolved)
+
+
+def _mesh_file(path: Path | None, label: str, base: Path, name: str) -> Path:
+    """The mesh file ``name`` of the table ``label``, relative to ``base``."""
+    mesh = (base / name).expanduser().resolve()
+    if mesh.is_dir():
+        _fail(path, f"{label} mesh {_show(name)}: {mesh} is a folder, not a mesh file; "
+              "name the mesh file in it")
+    if not mesh.is_file():
+        _fail(path, f"{label} mesh {_show(name)}: file not found (looked for {mesh})")
+    return mesh
 
 
 def _fill(scene: Scene, fluid: FluidMesh, index: int) -> tuple[np.ndarray, np.ndarray]:
