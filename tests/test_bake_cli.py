@@ -304,6 +304,23 @@ def test_leaks_count_a_particle_that_went_in_and_out_within_a_frame(
     assert [s.leaks for s in result.stats] == [1, 0]
 
 
+def test_an_open_mesh_gets_one_warning_line(scene_dict, write_scene, run_weir, tmp_path):
+    """A box without its top: one "weir: warning:" line that says what Weir
+    does with it, not Python's warning with its file and line."""
+    import trimesh
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5]).export(
+        tmp_path / "cup.obj")
+    scene_dict["obstacle"] = [{"mesh": "cup.obj", "translation": [0.45, 0.15, 0.05]}]
+    scene_dict["simulation"]["frames"] = 1
+    result = run_weir("bake", write_scene(scene_dict), "--out", tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    lines = [ln for ln in result.stderr.splitlines() if "watertight" in ln]
+    assert len(lines) == 1 and lines[0].startswith("weir: warning: mesh file ")
+    assert "fluid is kept off both sides of its surface" in lines[0]
+    assert "UserWarning" not in result.stderr
+
+
 def test_fluid_only_inside_an_obstacle_is_refused(scene_dict, write_scene, run_weir, tmp_path):
     scene_dict["obstacle"] = [{"shape": "box", "scale": [0.5, 0.5, 0.6],
                                "translation": [0.15, 0.15, 0.2]}]

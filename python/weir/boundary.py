@@ -716,8 +716,9 @@ class Inside:
             if mesh.is_watertight:
                 self.tests.append(RayCrossings(mesh).contains)
             else:
-                warnings.warn(f"{name} is not watertight: the inside test of the leak metric "
-                              "uses the generalised winding number (slower)", stacklevel=2)
+                warnings.warn(f"{name} is not watertight (open, or with holes): fluid is kept "
+                              "off both sides of its surface, and fluid placed inside it (by "
+                              "the generalised winding number) is left out", stacklevel=2)
                 self.tests.append(lambda p, mesh=mesh: np.abs(winding_number(mesh, p)) > 0.5)
 
     @classmethod

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from . import __version__
 from .errors import SimulationError, WeirError
@@ -154,6 +155,7 @@ def _export(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    warnings.showwarning = _warning
     try:
         args = _parser().parse_args(argv)
         return args.run(args)
@@ -168,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("weir: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def _warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line, "weir: warning: ...", not Python's file and line."""
+    print(f"weir: warning: {message}", file=file or sys.stderr)
 
 
 def _error(error: Exception, status: int) -> int:
