@@ -53,17 +53,6 @@ static int cmp_code(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-static inline int32_t cell_coord(const grid_t *g, float x, int k)
-{
-    int32_t c = (int32_t)((x - g->origin[k]) * g->inv_cell);
-    return c < 0 ? 0 : (c >= g->dims[k] ? g->dims[k] - 1 : c);
-}
-
-static inline int64_t cell_linear(const grid_t *g, int32_t ix, int32_t iy, int32_t iz)
-{
-    return ix + (int64_t)g->dims[0] * (iy + (int64_t)g->dims[1] * iz);
-}
-
 /* The cell coordinates of linear cell index c. */
 static inline void cell_xyz(const grid_t *g, int64_t c, int32_t xyz[3])
 {

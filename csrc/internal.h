@@ -30,6 +30,18 @@ typedef struct {
     int32_t *act_first;         /* (nbricks + 1) the first fluid particle of each, then n */
 } grid_t;
 
+/* The cell coordinate of x along axis k, clamped to the grid. */
+static inline int32_t cell_coord(const grid_t *g, float x, int k)
+{
+    int32_t c = (int32_t)((x - g->origin[k]) * g->inv_cell);
+    return c < 0 ? 0 : (c >= g->dims[k] ? g->dims[k] - 1 : c);
+}
+
+static inline int64_t cell_linear(const grid_t *g, int32_t ix, int32_t iy, int32_t iz)
+{
+    return ix + (int64_t)g->dims[0] * (iy + (int64_t)g->dims[1] * iz);
+}
+
 /* Neighbour lists of the fluid in one source set (the fluid or the
  * boundary particles). The index of a neighbour is its place in the halo of
  * its particle's brick: the source particles in the brick's cells and the

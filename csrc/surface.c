@@ -10,10 +10,9 @@
  * outside that, losing its velocity into the solid: the solids' counterpart
  * of the container's clamp (pcisph.c). It stands in only where the boundary
  * force cannot: fluid at rest lies r from the surface, and putting back
- * every particle that came closer than that made impacts violent (a 3 m/s
- * jet on a plate threw particles at 18 m/s instead of 5). The test uses the solids' triangles, not
- * their boundary particles, so it holds at every edge and for every
- * sampling.
+ * every particle that came closer than that made impacts violent
+ * (docs/method.md). The test uses the solids' triangles, not their boundary
+ * particles, so it holds at every edge and for every sampling.
  *
  * The triangles are binned into the cells of the simulation grid (cell size
  * h) that their bounding box, grown by 2r, overlaps: a point within 2r of a
@@ -140,24 +139,7 @@ static float segment_hit(const float *p0, const float *p1, const float *a, const
 
 static inline int64_t cell_of(const grid_t *g, const float *x)
 {
-    int32_t c[3];
-    for (int k = 0; k < 3; k++) {
-        int32_t v = (int32_t)((x[k] - g->origin[k]) * g->inv_cell);
-        c[k] = v < 0 ? 0 : (v >= g->dims[k] ? g->dims[k] - 1 : v);
-    }
-    return c[0] + (int64_t)g->dims[0] * (c[1] + (int64_t)g->dims[1] * c[2]);
-}
-
-/* The cells of the box [lo, hi] into lo_c, hi_c (clamped to the grid). */
-static void cell_box(const grid_t *g, const float *lo, const float *hi, int32_t *lo_c,
-                     int32_t *hi_c)
-{
-    for (int k = 0; k < 3; k++) {
-        int32_t a = (int32_t)floorf((lo[k] - g->origin[k]) * g->inv_cell);
-        int32_t b = (int32_t)floorf((hi[k] - g->origin[k]) * g->inv_cell);
-        lo_c[k] = a < 0 ? 0 : (a >= g->dims[k] ? g->dims[k] - 1 : a);
-        hi_c[k] = b < 0 ? 0 : (b >= g->dims[k] ? g->dims[k] - 1 : b);
-    }
+    return cell_linear(g, cell_coord(g, x[0], 0), cell_coord(g, x[1], 1), cell_coord(g, x[2], 2));
 }
 
 /* Bin triangle t's grown bounding box into the cells: count (fill == NULL)
@@ -167,18 +149,16 @@ static void bin_triangle(const weir_sim *s, const float *tri, int64_t t, int64_t
 {
     const grid_t *g = &s->grid;
     const float grow = (float)(2.0 * s->prm.particle_radius);
-    float lo[3], hi[3];
     int32_t a[3], b[3];
     for (int k = 0; k < 3; k++) {
         const float *v = tri + 9 * t + k;
-        lo[k] = fminf(v[0], fminf(v[3], v[6])) - grow;
-        hi[k] = fmaxf(v[0], fmaxf(v[3], v[6])) + grow;
+        a[k] = cell_coord(g, fminf(v[0], fminf(v[3], v[6])) - grow, k);
+        b[k] = cell_coord(g, fmaxf(v[0], fmaxf(v[3], v[6])) + grow, k);
     }
-    cell_box(g, lo, hi, a, b);
     for (int32_t z = a[2]; z <= b[2]; z++)
         for (int32_t y = a[1]; y <= b[1]; y++)
             for (int32_t x = a[0]; x <= b[0]; x++) {
-                int64_t c = x + (int64_t)g->dims[0] * (y + (int64_t)g->dims[1] * z);
+                int64_t c = cell_linear(g, x, y, z);
                 if (fill)
                     fill[count[c]++] = (int32_t)t;
                 else
