@@ -17,9 +17,9 @@
  * Integration: leap-frog (kick-drift): v += dt a; x += dt v.
  * The density error is the mean over particles of max(rho* - rho0, 0)/rho0:
  * free-surface particles (rho* < rho0) count as zero error, so they cannot
- * cancel compressed ones as a signed mean would. They still dilute it: a
- * dam break's mean stayed at or below 0.44 % while single particles reached
- * 5.7 %, so with a 1 % threshold the loop always stopped at its minimum.
+ * cancel compressed ones as a signed mean would. They still dilute it: on
+ * a dam break the mean stays below a 1 % threshold while single particles
+ * are compressed several times more (docs/method.md).
  * The loop therefore also runs until the 99th percentile of the
  * compression is below its own threshold. The percentile, not the maximum:
  * one particle that cannot be decompressed (held against a solid by the
@@ -355,38 +355,26 @@ static density_report density_pressure(weir_sim *s, weir_particles *p)
     return rep;
 }
 
-/* The pressure the solids take next to particle i: the Shepard average of
- * the pressures of its fluid neighbours, itself included (Adami, Hu, Adams
- * 2012, eq. (27) without the body force, which external_forces adds). */
-static inline float shepard_pressure(const float *x, const float *y, const float *z,
-                                     const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
-                                     int64_t i, const kernel_t *ker)
-{
-    float ws = ker->w0, ps = ker->w0 * pr[i];
-    for (int32_t k = k0; k < k1; k++) {
-        int32_t j = nb[k];
-        float dx = x[i] - x[j], dy = y[i] - y[j], dz = z[i] - z[j];
-        float w = kernel_w(ker, sqrtf(dx * dx + dy * dy + dz * dz));
-        ws += w;
-        ps += w * pr[j];
-    }
-    return ps / ws;
-}
-
-/* The same average over the mirror images of the neighbours across a
- * container face (axis, plane), as the wall's samples see the fluid: the
- * first layer at the face counts, the layers behind it hardly. */
-static inline float ghost_pressure(const float *x, const float *y, const float *z,
-                                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
-                                   int64_t i, const kernel_t *ker, int axis, float plane)
+/* The pressure the walls and solids take next to particle i: the Shepard
+ * average of the pressures of its fluid neighbours, itself included (Adami,
+ * Hu, Adams 2012, eq. (27) without the body force, which external_forces
+ * adds); with axis >= 0, over their mirror images across the container face
+ * x[axis] = plane, as the wall's samples see the fluid: the first layer at
+ * the face counts, the layers behind it hardly. simd.c's grad_sum8 adds the
+ * same from the pressure force's gathers. */
+static inline float wall_pressure(const float *x, const float *y, const float *z,
+                                  const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
+                                  int64_t i, const kernel_t *ker, int axis, float plane)
 {
     const float *c[3] = {x, y, z};
     const float xi[3] = {x[i], y[i], z[i]};
-    float ws = kernel_w(ker, 2.0f * fabsf(xi[axis] - plane)), ps = ws * pr[i];
+    float ws = axis >= 0 ? kernel_w(ker, 2.0f * fabsf(xi[axis] - plane)) : ker->w0;
+    float ps = ws * pr[i];
     for (int32_t k = k0; k < k1; k++) {
         int32_t j = nb[k];
         float d[3] = {xi[0] - c[0][j], xi[1] - c[1][j], xi[2] - c[2][j]};
-        d[axis] = xi[axis] + c[axis][j] - 2.0f * plane;
+        if (axis >= 0)
+            d[axis] = xi[axis] + c[axis][j] - 2.0f * plane;
         float w = kernel_w(ker, sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
         ws += w;
         ps += w * pr[j];
@@ -472,10 +460,8 @@ static void pressure_accel(const weir_sim *s, weir_particles *p)
                     scalar_grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker,
                                     sum);
                 if (walled && !simd)
-                    pw = axis >= 0 ? ghost_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
-                                                    i - first, &ker, axis, plane)
-                                   : shepard_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1],
-                                                      i - first, &ker);
+                    pw = wall_pressure(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker,
+                                       axis, plane);
                 const float cw = (pi + pw) * inv_rho02;
                 ax[i] = -c * sum[0] + cw * (gw[0] - bsx);
                 ay[i] = -c * sum[1] + cw * (gw[1] - bsy);

@@ -81,7 +81,7 @@ AVX2 float simd_wsum(const float *x, const float *y, const float *z, const uint1
 /* s = sum over j in nb[k0, k1) of (p_i + p_j) g(r_ij) (x_i - x_j) (eq. (8));
  * with wall set, also *pw = the Shepard average of the pressures, over the
  * neighbours' mirror images across the plane x[axis] = plane if axis >= 0
- * (pcisph.c's shepard_pressure and ghost_pressure, from the same gathers). */
+ * (pcisph.c's wall_pressure, from the same gathers). */
 AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z,
                                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
                                   int64_t i, const kernel_t *ker, int wall, int axis,
