@@ -274,14 +274,12 @@ def test_a_tank_around_a_solid_on_the_floor_rests(method, tmp_path):
     assert inside == 0
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("method", ["nie", "ihmsen"])
-@pytest.mark.parametrize("sampling", ["even", "random"])
-def test_a_ball_of_water_on_a_sphere_does_not_leak(method, sampling, tmp_path):
-    """Finding 5: with "random" sampling the paper's method let 13 particles
-    into the sphere."""
-    trimesh.creation.icosphere(3, 0.08).export(tmp_path / "ball.obj")
-    text = """
+def ball_drop(folder, obstacle):
+    """A ball of water of radius 0.08 m (ball.obj, written into folder)
+    falling at 2 m/s onto the [[obstacle]] of these keys, 0.1 m in radius,
+    centred below it."""
+    trimesh.creation.icosphere(3, 0.08).export(folder / "ball.obj")
+    return f"""
 [simulation]
 particle_radius = 0.0125
 time_step = 0.001
@@ -293,14 +291,21 @@ mesh = "ball.obj"
 translation = [0.25, 0.25, 0.42]
 velocity = [0.0, 0.0, -2.0]
 [[obstacle]]
-shape = "sphere"
-scale = 0.2
+{obstacle}
 translation = [0.25, 0.25, 0.15]
 """
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+@pytest.mark.parametrize("sampling", ["even", "random"])
+def test_a_ball_of_water_on_a_sphere_does_not_leak(method, sampling, tmp_path):
+    """Finding 5: with "random" sampling the paper's method let 13 particles
+    into the sphere."""
+    text = ball_drop(tmp_path, 'shape = "sphere"\nscale = 0.2')
     _, _, speeds, inside = bake_scene(tmp_path, text, method, 0.5, sampling)
     assert inside == 0
     assert speeds.max() < 5.0
-
 
 
 @pytest.mark.slow
@@ -313,24 +318,8 @@ def test_a_ball_of_water_on_a_mesh_sampled_at_its_vertices_does_not_leak(
     0 inside, at most 3.7-3.9 m/s. The baseline's masses take the mesh's
     area per vertex; with the obstacle's spacing instead, 2562 vertices
     stood for 7 times too much fluid and threw the ball at 8.6 m/s."""
-    trimesh.creation.icosphere(3, 0.08).export(tmp_path / "ball.obj")
     trimesh.creation.icosphere(subdivisions, 0.1).export(tmp_path / "rock.obj")
-    text = """
-[simulation]
-particle_radius = 0.0125
-time_step = 0.001
-[container]
-min = [0.0, 0.0, 0.0]
-max = [0.5, 0.5, 0.6]
-[[fluid_mesh]]
-mesh = "ball.obj"
-translation = [0.25, 0.25, 0.42]
-velocity = [0.0, 0.0, -2.0]
-[[obstacle]]
-mesh = "rock.obj"
-sampling = "vertices"
-translation = [0.25, 0.25, 0.15]
-"""
+    text = ball_drop(tmp_path, 'mesh = "rock.obj"\nsampling = "vertices"')
     _, obstacles, speeds, inside = bake_scene(tmp_path, text, method, 0.5)
     assert len(obstacles.boundary()[0]) == vertices
     assert inside == 0
