@@ -28,6 +28,11 @@ static int check_params(const weir_params *p)
                        WEIR_SURFACE_COUNT - 1, p->free_surface);
         return 1;
     }
+    if (p->kernel < 0 || p->kernel >= WEIR_KERNEL_COUNT) {
+        weir_set_error("kernel must be 0 .. %d (a weir_kernel_type), got %d",
+                       WEIR_KERNEL_COUNT - 1, p->kernel);
+        return 1;
+    }
     if (!boundary_model_of(p->method)) {
         weir_set_error("method must be 0 .. %d (a weir_method), got %d", WEIR_METHOD_COUNT - 1,
                        p->method);
@@ -72,7 +77,7 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     s->prm = *params;
     s->model = boundary_model_of(params->method);
     s->capacity = capacity;
-    s->ker = kernel_make(4.0 * params->particle_radius);
+    s->ker = kernel_make(4.0 * params->particle_radius, params->kernel);
     s->threads = params->threads > 0 ? params->threads : omp_get_max_threads();
     s->simd = simd_available();
     s->delta = pcisph_delta(&s->prm, &s->ker);
@@ -183,13 +188,17 @@ int weir_sim_neighbors(weir_sim *s, weir_particles *p, int32_t *offsets, int32_t
     return 0;
 }
 
-int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw)
+int weir_kernel(double h, int32_t type, const double *r, int64_t n, double *w, double *dw)
 {
     if (!(h > 0.0)) {
         weir_set_error("support radius must be > 0 (got %g)", h);
         return 1;
     }
-    kernel_t k = kernel_make(h);
+    if (type < 0 || type >= WEIR_KERNEL_COUNT) {
+        weir_set_error("unknown kernel %d", (int)type);
+        return 1;
+    }
+    kernel_t k = kernel_make(h, type);
     for (int64_t i = 0; i < n; i++) {
         float ri = (float)r[i];
         w[i] = kernel_w(&k, ri);

@@ -34,6 +34,27 @@ const boundary_model *boundary_model_of(int32_t method)
     return method >= 0 && method < WEIR_METHOD_COUNT ? models[method] : NULL;
 }
 
+/* mu = m S(d) / I(d): the mass per area of a sampled sheet that reads, at
+ * the rest distance d, what the missing layer of the rest lattice reads,
+ * S(d) = sum over that layer of W (the lattice continued, no lateral
+ * offset, as walls.c's tables), I(d) = the integral of W over the sheet:
+ * 2 pi int_0^sqrt(h^2 - d^2) W(sqrt(rho^2 + d^2)) rho drho (midpoint rule).
+ * About rho0 d: the lattice and the integral differ (docs/method.md). */
+double boundary_sheet_mass(const weir_sim *s)
+{
+    const double d = 2.0 * s->prm.particle_radius, h = s->ker.h;
+    const double top = sqrt(h * h - d * d), dr = top / 4096.0;
+    double lattice = 0.0, sheet = 0.0;
+    for (int a = -2; a <= 2; a++)
+        for (int b = -2; b <= 2; b++)
+            lattice += kernel_w(&s->ker, (float)(d * sqrt(a * a + b * b + 1.0)));
+    for (int k = 0; k < 4096; k++) {
+        double rho = (k + 0.5) * dr;
+        sheet += kernel_w(&s->ker, (float)sqrt(rho * rho + d * d)) * rho * dr;
+    }
+    return s->prm.mass * lattice / (2.0 * WEIR_PI * sheet);
+}
+
 float boundary_face_share(const weir_sim *s, int64_t i)
 {
     const float on = (float)(WEIR_ON_FACE * s->prm.particle_radius);

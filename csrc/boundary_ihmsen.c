@@ -8,11 +8,11 @@
  * density and the pressure force alike; non-penetration comes from direct
  * forcing inside the correction loop. Where the description leaves it open
  * we chose:
- * the mass is m A_b / d^2, A_b the surface area a particle stands for (the
+ * the mass is mu A_b, A_b the surface area a particle stands for (the
  * square of its obstacle's nominal spacing, or the mesh's area per vertex
- * for "vertices" sampling: weir.solids), i.e. the mass per area of a
- * frozen fluid layer at the fluid spacing d (the plain fluid mass reads too
- * dense next to a finely sampled solid: docs/method.md);
+ * for "vertices" sampling: weir.solids), mu the mass per area of a frozen
+ * fluid layer of the rest lattice (about m / d^2: boundary.c; the plain
+ * fluid mass reads too dense next to a finely sampled solid: docs/method.md);
  * a fluid particle whose distance to the nearest boundary particle, along
  * that particle's normal, is below 2r is moved back out to 2r along the
  * normal (the boundary particles lie r inside the solid's surface, so this
@@ -26,17 +26,16 @@
 
 #include "internal.h"
 
-/* m A_b / d^2, A_b each particle's area, times its share inside the
- * container (boundary.c) */
+/* mu A_b, A_b each particle's area, mu the sheet's mass per area
+ * (boundary.c), times its share inside the container */
 static void ihmsen_masses(weir_sim *s)
 {
-    const double d = 2.0 * s->prm.particle_radius, m = s->prm.mass;
+    const double mu = boundary_sheet_mass(s);
     const float *area = s->bnd.area;
     float *mass = s->bnd.mass;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
     for (int64_t i = 0; i < s->bnd.n; i++)
-        mass[i] = (float)(m * (double)area[i] / (d * d))
-                  * boundary_face_share(s, i);
+        mass[i] = (float)(mu * (double)area[i]) * boundary_face_share(s, i);
 }
 
 /* What one direct forcing pass moves: positions x, velocities v (NULL:

@@ -17,7 +17,10 @@
  * rho0 d. The masses are therefore gamma rho0 / rho_n with gamma = d A0
  * (0.7 for the cubic spline at h = 2d, whatever the sampling density): a
  * fluid at the rest spacing next to a sampled plane then reads rho0, where
- * the literal masses count the missing layer 1 / gamma times.
+ * the literal masses count the missing layer 1 / gamma times. (Exactly,
+ * rho0 d is the mass per area of a sheet that reads as that layer of the
+ * rest lattice does, boundary.c: gamma = 0.699 for the cubic spline, 0.719
+ * for Wendland C2.)
  * docs/method.md has the derivation.
  *
  * Solids that meet the container: the walls (walls.c) already stand for
@@ -37,7 +40,9 @@
 #include "internal.h"
 
 
-/* gamma = d A0, A0 = 2 pi int_0^h W(r) r dr (midpoint rule). */
+/* gamma = A0 mu / rho0, A0 = 2 pi int_0^h W(r) r dr (midpoint rule), mu
+ * the mass per area of a sheet that stands for the missing layer (boundary.c):
+ * gamma = d A0 if that sheet is rho0 d. */
 static double layer_factor(const weir_sim *s)
 {
     const int steps = 4096;
@@ -47,7 +52,7 @@ static double layer_factor(const weir_sim *s)
         double r = (k + 0.5) * dr;
         a0 += kernel_w(&s->ker, (float)r) * r * dr;
     }
-    return 2.0 * s->prm.particle_radius * 2.0 * WEIR_PI * a0;
+    return 2.0 * WEIR_PI * a0 * boundary_sheet_mass(s) / s->prm.rest_density;
 }
 
 /* Sum of W(|x - x_bj|) over the boundary particles j within h of x, other

@@ -184,6 +184,9 @@ const boundary_model *boundary_model_of(int32_t method);
  * wall already stands for the fluid: its share is 1/2 per such face. */
 #define WEIR_ON_FACE 0.01
 float boundary_face_share(const weir_sim *s, int64_t i);
+/* The mass per area of a sheet of boundary particles that stands for the
+ * missing layer of the rest lattice (boundary.c). */
+double boundary_sheet_mass(const weir_sim *s);
 int boundary_set(weir_sim *s, weir_boundary *b);
 /* Calls visit for every fluid particle i with boundary neighbours, brick by
  * brick, with the brick's boundary halo copied (bx, bn: positions and

@@ -58,11 +58,27 @@ AVX2 static inline lanes load_lanes(const float *x, const float *y, const float 
 AVX2 static inline __m256 kernel_w8(__m256 r, const kernel_t *ker)
 {
     const __m256 one = _mm256_set1_ps(1.0f), kk = _mm256_set1_ps(ker->k);
-    __m256 q = r * _mm256_set1_ps(ker->inv_h), a = one - q;
-    __m256 inner = kk * (_mm256_set1_ps(6.0f) * q * q * (q - one) + one);
-    __m256 outer = _mm256_set1_ps(2.0f) * kk * a * a * a;
-    __m256 w = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, _mm256_set1_ps(0.5f), _CMP_LE_OQ));
+    __m256 q = r * _mm256_set1_ps(ker->inv_h), a = one - q, w;
+    if (ker->type == WEIR_KERNEL_WENDLAND) {
+        __m256 a2 = a * a;
+        w = kk * a2 * a2 * (one + _mm256_set1_ps(4.0f) * q);
+    } else {
+        __m256 inner = kk * (_mm256_set1_ps(6.0f) * q * q * (q - one) + one);
+        __m256 outer = _mm256_set1_ps(2.0f) * kk * a * a * a;
+        w = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, _mm256_set1_ps(0.5f), _CMP_LE_OQ));
+    }
     return _mm256_and_ps(w, _mm256_cmp_ps(q, one, _CMP_LT_OQ));
+}
+
+/* g(r) of kernel.h on eight distances 0 < r < h, q = r / h (masked by the caller) */
+AVX2 static inline __m256 kernel_g8(__m256 r, __m256 q, const kernel_t *ker)
+{
+    const __m256 one = _mm256_set1_ps(1.0f), a = one - q, l_h2 = _mm256_set1_ps(ker->l_h2);
+    if (ker->type == WEIR_KERNEL_WENDLAND)
+        return _mm256_setzero_ps() - l_h2 * a * a * a;
+    __m256 inner = l_h2 * (_mm256_set1_ps(3.0f) * q - _mm256_set1_ps(2.0f));
+    __m256 outer = _mm256_setzero_ps() - _mm256_set1_ps(ker->l_h) * a * a / r;
+    return _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, _mm256_set1_ps(0.5f), _CMP_LE_OQ));
 }
 
 /* w0 + the sum over j in nb[k0, k1) of W(|x_i - x_j|) (Nie et al. eq. (7), fluid part) */
@@ -91,10 +107,7 @@ AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
     const __m256 pi = _mm256_set1_ps(pr[i]), zero = _mm256_setzero_ps();
-    const __m256 inv_h = _mm256_set1_ps(ker->inv_h), l_h2 = _mm256_set1_ps(ker->l_h2);
-    const __m256 l_h = _mm256_set1_ps(ker->l_h), one = _mm256_set1_ps(1.0f);
-    const __m256 half = _mm256_set1_ps(0.5f), three = _mm256_set1_ps(3.0f);
-    const __m256 two = _mm256_set1_ps(2.0f);
+    const __m256 inv_h = _mm256_set1_ps(ker->inv_h), one = _mm256_set1_ps(1.0f);
     const float xa = axis == 0 ? x[i] : (axis == 1 ? y[i] : z[i]);
     const __m256 gap2 = _mm256_set1_ps(2.0f * (xa - plane));
     __m256 sx = zero, sy = zero, sz = zero, ws = zero, ps = zero;
@@ -103,9 +116,8 @@ AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z
         __m256 dx = l.dx, dy = l.dy, dz = l.dz;
         __m256 pj = _mm256_mask_i32gather_ps(zero, pr, l.j, l.m, 4);
         __m256 r2 = dx * dx + dy * dy + dz * dz;
-        __m256 r = _mm256_sqrt_ps(r2), q = r * inv_h, a = one - q;
-        __m256 inner = l_h2 * (three * q - two), outer = zero - l_h * a * a / r;
-        __m256 g = _mm256_blendv_ps(outer, inner, _mm256_cmp_ps(q, half, _CMP_LE_OQ));
+        __m256 r = _mm256_sqrt_ps(r2), q = r * inv_h;
+        __m256 g = kernel_g8(r, q, ker);
         __m256 live = _mm256_and_ps(_mm256_cmp_ps(q, one, _CMP_LT_OQ),
                                     _mm256_cmp_ps(r, zero, _CMP_GT_OQ));
         __m256 f = _mm256_and_ps((pi + pj) * g, live);

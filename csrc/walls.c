@@ -9,8 +9,10 @@
  * distance z of a fluid particle to the face we tabulate once:
  *   rho_w(z) = m sum_w W(x_i - x_w)            (added to the density)
  *   g_w(z)   = m |sum_w grad W(x_i - x_w)|     (along the face normal)
- * averaged over the particle's lateral offset to the lattice, so the tables
- * depend on z alone. A particle near a wall then sees the density of a full
+ * for a particle on the lattice's own lines (no lateral offset to it), so
+ * that a fluid at rest on the lattice reads rho0 next to a wall; averaged
+ * over the offsets instead, they read denser than the lattice there, and
+ * PCISPH's stiffness turns that into a kick along the walls. A particle near a wall then sees the density of a full
  * neighbourhood and needs no boundary particles. The pressure force treats
  * the wall samples as fluid at the wall pressure p_w (pcisph.c: the Shepard
  * average of the neighbours' pressures mirrored across the face, sums.c),
@@ -37,8 +39,6 @@
  */
 #include "internal.h"
 
-#define OFFSETS 4  /* lateral sub-lattice offsets averaged per axis */
-
 typedef struct {
     double rho, grad;   /* m sum W, m sum |g| dz (dz along the normal of face a) */
     double mnn, mtt;    /* m sum |g| dz^2; tangential: mean of both free axes, or the edge axis */
@@ -46,36 +46,29 @@ typedef struct {
 } lattice_sums;
 
 /* Sums over the samples beyond one face (zb < 0) or beyond two faces, for a
- * particle at distances za, zb from them, averaged over offsets along the
- * free axes. */
+ * particle at distances za, zb from them, on the lattice continued from the
+ * particle's own place (no lateral offset: a fluid at rest on the lattice
+ * then reads rho0 exactly next to a wall). */
 static lattice_sums lattice_sum(const weir_sim *s, double za, double zb)
 {
-    double r = s->prm.particle_radius, d = 2.0 * r, h = 4.0 * r;
-    int two = zb >= 0.0, noy = two ? 1 : OFFSETS;
+    double r = s->prm.particle_radius, d = 2.0 * r, h = 4.0 * r, m = s->prm.mass;
+    int two = zb >= 0.0;
     lattice_sums t = {0, 0, 0, 0, 0};
-    for (int ox = 0; ox < OFFSETS; ox++)
-        for (int oy = 0; oy < noy; oy++)
-            for (int a = -3; a <= 3; a++)
-                for (int b = two ? 0 : -3; b <= 3; b++)
-                    for (int k = 0; k < 3; k++) {
-                        double dx = (a + (double)ox / OFFSETS) * d, dz = za + r + k * d;
-                        double dy = two ? zb + r + b * d : (b + (double)oy / OFFSETS) * d;
-                        double dist = sqrt(dx * dx + dy * dy + dz * dz);
-                        if (dist >= h)
-                            continue;
-                        double g = -kernel_grad_scale(&s->ker, (float)dist);
-                        t.rho += kernel_w(&s->ker, (float)dist);
-                        t.grad += g * dz;
-                        t.mnn += g * dz * dz;
-                        t.mtt += g * (two ? dx * dx : 0.5 * (dx * dx + dy * dy));
-                        t.mab += g * dz * dy;
-                    }
-    double norm = s->prm.mass / (two ? OFFSETS : OFFSETS * OFFSETS);
-    t.rho *= norm;
-    t.grad *= norm;
-    t.mnn *= norm;
-    t.mtt *= norm;
-    t.mab *= norm;
+    for (int a = -3; a <= 3; a++)
+        for (int b = two ? 0 : -3; b <= 3; b++)
+            for (int k = 0; k < 3; k++) {
+                double dx = a * d, dz = za + r + k * d;
+                double dy = two ? zb + r + b * d : b * d;
+                double dist = sqrt(dx * dx + dy * dy + dz * dz);
+                if (dist >= h)
+                    continue;
+                double g = -kernel_grad_scale(&s->ker, (float)dist);
+                t.rho += m * kernel_w(&s->ker, (float)dist);
+                t.grad += m * g * dz;
+                t.mnn += m * g * dz * dz;
+                t.mtt += m * g * (two ? dx * dx : 0.5 * (dx * dx + dy * dy));
+                t.mab += m * g * dz * dy;
+            }
     return t;
 }
 

@@ -32,6 +32,13 @@ typedef enum {
     WEIR_SURFACE_COUNT
 } weir_free_surface;
 
+/* The SPH kernel (kernel.h), support h = 4r. */
+typedef enum {
+    WEIR_KERNEL_CUBIC = 0,     /* the cubic spline, as Nie et al. section 5.1 */
+    WEIR_KERNEL_WENDLAND = 1,  /* Wendland C2: a resting lattice stays at rest */
+    WEIR_KERNEL_COUNT
+} weir_kernel_type;
+
 /* Boundary models for solids (boundary_*.c); weir_method_name() names them. */
 typedef enum {
     WEIR_METHOD_NIE = 0,      /* weighted boundary particles, Nie et al. eqs. (5)-(9) */
@@ -57,6 +64,7 @@ typedef struct {
     int32_t free_surface;     /* a weir_free_surface */
     double surface_tension;   /* Becker & Teschner 2007 kappa [1/s^2 per m^3 of neighbours] */
     double friction;          /* Ihmsen baseline: share of tangential velocity removed */
+    int32_t kernel;           /* a weir_kernel_type */
 } weir_params;
 
 typedef struct {
@@ -113,7 +121,7 @@ int weir_sim_set_boundary(weir_sim *sim, weir_boundary *b);
 int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
                        int32_t *indices, int64_t capacity);
-int weir_kernel(double h, const double *r, int64_t n, double *w, double *dw);
+int weir_kernel(double h, int32_t type, const double *r, int64_t n, double *w, double *dw);
 /* cdef-end */
 
 #endif

@@ -17,6 +17,7 @@ import pytest
 
 from conftest import ROOT, SMALL_SCENE_PARTICLES, weir_command
 from conftest import read_manifest as manifest
+from weir.core import lattice_mass
 from weir import __version__, cli
 from weir.bake import bake
 from weir.progress import Progress
@@ -96,7 +97,8 @@ def test_manifest(scene_dict, write_scene, run_weir, tmp_path):
     assert m["parameters"]["fluid"] == {"rest_density": 1000.0, "viscosity": 0.01, "mass": 0.0}
     assert m["parameters"]["fluid_box"] == [{"min": [0.0, 0.0, 0.0], "max": [0.3, 0.3, 0.4],
                                              "velocity": [0.0, 0.0, 0.0]}]
-    assert m["derived"]["particle_mass"] == pytest.approx(1000 * 0.05**3)
+    assert m["derived"]["particle_mass"] == pytest.approx(lattice_mass(0.025, 1000.0))
+    assert m["derived"]["particle_mass"] == pytest.approx(1000 * 0.05**3, rel=1e-4)
     assert m["derived"]["max_speed_allowed"] == pytest.approx(0.5 * 0.1 / 0.002)
     assert m["particles"] == SMALL_SCENE_PARTICLES
     assert m["steps_per_frame"] == 10

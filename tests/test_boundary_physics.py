@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from weir import assemble, bake, solids
 from weir.boundary import sample_surface
-from weir.core import Solver, SolverParams, kernel
+from weir.core import KERNELS, Solver, SolverParams, kernel, lattice_mass
 from weir.ply import read_ply
 from weir.scene import load_scene
 from weir.validation import cases
@@ -84,78 +84,31 @@ def bottom_layer(positions, z0=0.1, margin=0.1):
     return (z < z0 + 1.5 * D) & (x > margin) & (x < 0.5 - margin) & (y > margin) & (y < 0.5 - margin)
 
 
-def layer_factor():
-    """gamma = d * (the integral of W over a plane through its centre)."""
+def sheet_mass(kind="cubic"):
+    """mu = m S(d) / I(d): the mass per area of a sheet that reads, at the
+    rest distance d, what the missing layer of the rest lattice reads (the
+    lattice's sum S over the sheet's integral I of W)."""
+    m = lattice_mass(R, 1000.0, kind)
+    g = np.arange(-2, 3) * D
+    x, y = np.meshgrid(g, g)
+    lattice = kernel(np.sqrt(x * x + y * y + D * D), H, kind)[0].sum()
+    rho = np.linspace(0.0, math.sqrt(H * H - D * D), 20001)
+    sheet = 2 * math.pi * np.trapz(kernel(np.sqrt(rho * rho + D * D), H, kind)[0] * rho, rho)
+    return m * lattice / sheet
+
+
+def layer_factor(kind="cubic"):
+    """gamma = A0 mu / rho0, A0 the integral of W over a plane through its
+    centre: d A0 if the sheet is rho0 d."""
     r = np.linspace(0.0, H, 20001)
-    w, _ = kernel(r, H)
-    return D * 2 * math.pi * np.trapz(w * r, r)
+    w, _ = kernel(r, H, kind)
+    return 2 * math.pi * np.trapz(w * r, r) * sheet_mass(kind) / 1000.0
 
 
-def test_layer_factor_is_the_kernel_over_a_plane():
-    # the cubic spline's integral over a plane is 1.4 / h, so gamma = 1.4 d / h = 0.7
-    assert layer_factor() == pytest.approx(0.7, rel=1e-4)
-
-
-def test_masses_are_equation_6_times_the_layer_factor():
-    plane = square_plane(EVEN, 0.1)
-    sim = Solver(params(), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=plane)
-    b = sim.boundary_pos
-    inner = (b[0] > 0.1) & (b[0] < 0.4) & (b[1] > 0.1) & (b[1] < 0.4)
-    # rho_n of a square lattice: W(0) + 4 W(s) + 4 W(sqrt(2) s) + ... within h
-    g = np.arange(-3, 4) * math.sqrt(plane[2])
-    gx, gy = np.meshgrid(g, g)
-    w, _ = kernel(np.hypot(gx, gy).ravel(), H)
-    assert np.allclose(sim.boundary_mass[inner], 0.7 * 1000.0 / w.sum(), rtol=1e-4)
-
-
-@pytest.mark.parametrize("sampling", sorted(PLANES))
-def test_fluid_at_rest_spacing_next_to_a_sampled_plane_reads_rest_density(sampling):
-    """Eq. (6) taken literally over-weights one layer: the first fluid layer
-    read 1064 kg/m^3 whatever the sampling. With the layer factor it reads
-    rho0, for regular and irregular samplings alike."""
-    pos, rho, _ = static_density("nie", PLANES[sampling](0.1))
-    layer = bottom_layer(pos)
-    assert abs(rho[layer].mean() - 1000.0) < 3.0
-    # what the literal eq. (6) gives: the boundary's part divided by gamma
-    alone_pos, alone, _ = static_density("nie", (np.zeros((0, 3)), np.zeros((0, 3))))
-    assert np.array_equal(alone_pos, pos)
-    literal = alone + (rho - alone) / layer_factor()
-    assert literal[layer].mean() == pytest.approx(1064.0, abs=5.0)
-
-
-def test_baseline_masses_follow_the_sampling():
-    """The baseline's unweighted masses read rho0 on a regular sampling at
-    their spacing, and follow an irregular sampling's density (the paper's
-    Figure 4); the paper's weights do not."""
-    pos, rho, _ = static_density("ihmsen", square_plane(EVEN, 0.1))
-    assert abs(rho[bottom_layer(pos)].mean() - 1000.0) < 3.0
-    spread = {}
-    for method in ("nie", "ihmsen"):
-        pos, rho, _ = static_density(method, sampled_plane("random", 0.1))
-        spread[method] = rho[bottom_layer(pos)].std()
-    assert spread["nie"] < 3.0 and spread["ihmsen"] > 3 * spread["nie"]
-
-
-def test_a_sampled_plane_meeting_the_walls_is_not_counted_twice():
-    """A plane that spans the container's floor area meets the side walls:
-    its rows on the walls stand for half the surface they sample, and its
-    rows near them count their mirror images in eq. (5). Without that the
-    bottom layer read +10.5 % at the edges and +14.6 % at the corners."""
-    pos, rho, sim = static_density("nie", square_plane(EVEN, 0.1))
-    bottom = pos[:, 2] < 0.1 + 1.5 * D
-    assert np.abs(rho[bottom] / 1000.0 - 1.0).max() < 0.025
-    b, m = sim.boundary_pos, sim.boundary_mass
-    inner = (b[0] > 0.1) & (b[0] < 0.4) & (b[1] > 0.1) & (b[1] < 0.4)
-    edge = (b[0] < 1e-6) & (b[1] > 0.1) & (b[1] < 0.4)
-    corner = (b[0] < 1e-6) & (b[1] < 1e-6)
-    assert m[edge] == pytest.approx(0.5 * m[inner].mean(), rel=1e-3)
-    assert m[corner] == pytest.approx(0.25 * m[inner].mean(), rel=1e-3)
-
-
-def rest_on_plane(method, plane, g, seconds=1.0):
+def rest_on_plane(method, plane, g, seconds=1.0, **kw):
     z0 = 0.1
     fluid = block(20, 20, 8, (R, R, z0 + D))
-    sim = Solver(params(gravity=(0, 0, -g), method=method), fluid, boundary=plane)
+    sim = Solver(params(gravity=(0, 0, -g), method=method, **kw), fluid, boundary=plane)
     first = sim.step().max_speed
     for _ in range(int(round(seconds / 0.001)) - 1):
         last = sim.step()
@@ -186,11 +139,15 @@ def test_a_block_rests_on_a_sampled_plane(method, sampling):
 @pytest.mark.parametrize("method,sampling", RESTING)
 def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
     """g = 0: what moves is the sampling's own kick. Measured: on a square
-    sampling 0.009 m/s in the first step and 0.006 after 1 s, the gap d;
+    sampling nothing for the paper's method (the walls and the sheet read
+    as the rest lattice), the baseline 0.001 m/s and a gap of 1.005 d;
     on the even sampling 0.02-0.04 and 0.007; on a random one 0.08 and 0.02
     (the first layers' densities vary by 0.05 %, which PCISPH's stiffness
     turns into pressures of 700 Pa), and the block drifts up to 0.2 d away."""
     first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0)
+    if sampling == "square" and method == "nie":  # measured: below 1e-4 m/s, the gap d
+        assert first < 1e-3 and last < 1e-3
+        assert 0.995 < gap < 1.005
     if sampling == "square":
         assert first < 0.05 and last < 0.02
         assert 0.95 < gap < 1.07

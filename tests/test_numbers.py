@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from weir.core import Solver, SolverParams
+from weir.core import KERNELS, Solver, SolverParams
 
 ROOT = Path(__file__).resolve().parents[1]
 CSRC = ROOT / "csrc"
@@ -29,8 +29,8 @@ CSRC = ROOT / "csrc"
 # Internal declarations the tests call besides internal.h's marked block of
 # the neighbour sums (cffi checks kernel_t's layout against kernel.h's).
 INTERNAL_CDEF = """
-typedef struct { float h, h2, inv_h, k, l_h2, l_h; float w0; } kernel_t;
-kernel_t kernel_make(double h);
+typedef struct { int32_t type; float h, h2, inv_h, k, l_h2, l_h; float w0; } kernel_t;
+kernel_t kernel_make(double h, int32_t type);
 float walls_density(const weir_sim *s, float x, float y, float z);
 void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
 void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
@@ -66,19 +66,36 @@ def internals(tmp_path_factory):
     return module.ffi, module.lib
 
 
-# --- the cubic spline in float64 (docs: kernel.h, the reference's formulas) ---
+# --- the kernels in float64 (docs: kernel.h, the reference's formulas) ---
 
-def kernel_w(r, h):
+def wendland_gradient_factor():
+    """kernel.h's scale of Wendland C2's gradient: the rest lattice's sum of
+    W over its first moment, sum -g(r) z^2, at spacing h / 2 (h = 1)."""
+    i = np.arange(-2, 3) * 0.5
+    x, y, z = np.meshgrid(i, i, i, indexing="ij")
+    q = np.sqrt(x * x + y * y + z * z)
+    u = np.clip(1 - q, 0, None)
+    k = 21.0 / (2 * np.pi)
+    return (k * u**4 * (1 + 4 * q)).sum() / (20 * k * u**3 * z * z).sum()
+
+
+def kernel_w(r, h, kind="cubic"):
     q = np.asarray(r, np.float64) / h
+    if kind == "wendland":
+        return np.where(q < 1.0, 21.0 / (2 * np.pi * h**3) * np.clip(1 - q, 0, None) ** 4
+                        * (1 + 4 * q), 0.0)
     k = 8.0 / (np.pi * h**3)
     return np.where(q <= 0.5, k * (6 * q**3 - 6 * q**2 + 1),
                     np.where(q < 1.0, 2 * k * np.clip(1 - q, 0, None) ** 3, 0.0))
 
 
-def kernel_g(r, h):
+def kernel_g(r, h, kind="cubic"):
     """g(r) with grad W(x) = g(r) x; zero at r = 0 and from h on."""
     r = np.asarray(r, np.float64)
     q = r / h
+    if kind == "wendland":
+        g = -wendland_gradient_factor() * 20 * 21.0 / (2 * np.pi * h**5) * np.clip(1 - q, 0, None) ** 3
+        return np.where((r > 0) & (q < 1.0), g, 0.0)
     l = 48.0 / (np.pi * h**3)
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.where(q <= 0.5, l / h**2 * (3 * q - 2),
@@ -86,9 +103,52 @@ def kernel_g(r, h):
     return np.where(r > 0, g, 0.0)
 
 
+def g_max(h, kind):
+    """The largest |grad W| = |g(r)| r: at q = 1/3 (cubic), 1/4 (Wendland)."""
+    q = 1.0 / 3.0 if kind == "cubic" else 0.25
+    return float(np.abs(kernel_g(q * h, h, kind)) * q * h)
+
+
+@pytest.mark.parametrize("kind", KERNELS)
+def test_the_kernels_are_normalised_and_their_gradients_are_true(kind):
+    """W integrates to 1 over its support; the core's W and dW/dr match the
+    formulas above (the cubic's dW/dr is W's derivative; Wendland's is W's
+    derivative times kernel.h's lattice factor, 1.05)."""
+    from weir.core import kernel
+    h = 0.05
+    r = np.linspace(0.0, 1.2 * h, 24001)
+    w, dw = kernel(r, h, kind)
+    assert np.trapz(4 * np.pi * r * r * w, r) == pytest.approx(1.0, abs=1e-6)
+    assert np.abs(w - kernel_w(r, h, kind)).max() <= 1e-6 * kernel_w(0.0, h, kind)
+    assert np.abs(dw - kernel_g(r, h, kind) * r).max() <= 1e-6 * g_max(h, kind)
+    factor = wendland_gradient_factor() if kind == "wendland" else 1.0
+    inner = (r > 0.01 * h) & (r < 0.99 * h)
+    numeric = np.gradient(kernel_w(r, h, kind), r)
+    assert np.abs(dw[inner] - factor * numeric[inner]).max() <= 1e-4 * g_max(h, kind)
+    if kind == "wendland":
+        assert factor == pytest.approx(1.0525, abs=1e-3)
+
+
+@pytest.mark.parametrize("kind", KERNELS)
+def test_the_rest_lattice_reads_rest_density_and_its_pressure_gradient(kind):
+    """With the default mass a particle of the rest lattice reads rho0, and
+    the lattice's first moment (m / rho0) sum -g(r) z^2, the pressure force
+    of a linear pressure field over its gradient: 1.02 for the cubic
+    spline, 1 for Wendland C2 (scaled to it)."""
+    r, rho0 = 0.0125, 1000.0
+    m = SolverParams(particle_radius=r, time_step=0.001, box_min=(0, 0, 0),
+                     box_max=(1, 1, 1), kernel=kind).particle_mass
+    i = np.arange(-2, 3) * 2 * r
+    x, y, z = (a.ravel() for a in np.meshgrid(i, i, i, indexing="ij"))
+    dist = np.sqrt(x * x + y * y + z * z)
+    assert m * kernel_w(dist, 4 * r, kind).sum() == pytest.approx(rho0, rel=1e-6)
+    moment = -(m / rho0) * (kernel_g(dist, 4 * r, kind) * z * z).sum()
+    assert moment == pytest.approx(1.0201 if kind == "cubic" else 1.0, abs=1e-4)
+
+
 # --- delta -------------------------------------------------------------------
 
-def numpy_delta(r, dt, m, rho0):
+def numpy_delta(r, dt, m, rho0, kind="cubic"):
     """Solenthaler & Pajarola's delta over the rest lattice's centre particle."""
     d, h = 2 * r, 4 * r
     idx = np.arange(-4, 5)
@@ -96,7 +156,7 @@ def numpy_delta(r, dt, m, rho0):
     dist = np.linalg.norm(x, axis=1)
     nb = (dist > 0) & (dist < h)
     assert nb.sum() == 26  # the filled neighbourhood at h = 2d
-    grad = kernel_g(dist[nb], h)[:, None] * -x[nb]   # grad W(x_i - x_j), x_i = 0
+    grad = kernel_g(dist[nb], h, kind)[:, None] * -x[nb]   # grad W(x_i - x_j), x_i = 0
     sg = grad.sum(axis=0)
     beta = dt**2 * m**2 * 2 / rho0**2
     return -1.0 / (beta * (-(sg @ sg) - (grad * grad).sum()))
@@ -128,9 +188,19 @@ def test_delta_equals_the_prototype_sum(r, dt, rho0, mass):
     assert core == pytest.approx(closed_form_delta(r, dt, m, rho0), rel=2e-6)
 
 
+@pytest.mark.parametrize("r, dt", [(0.0125, 0.0012), (0.025, 0.002)])
+def test_wendland_delta_equals_the_prototype_sum(r, dt):
+    params = SolverParams(particle_radius=r, time_step=dt, box_min=(0, 0, 0), box_max=(1, 1, 1),
+                          kernel="wendland")
+    core = Solver(params, np.full((1, 3), 0.5)).delta
+    assert core == pytest.approx(numpy_delta(r, dt, params.particle_mass, 1000.0, "wendland"),
+                                 rel=2e-6)
+
+
 def test_delta_has_the_scale_of_the_paper_setting():
     """At the paper's r = 0.0125 m, dt = 0.0012 s, rho0 = 1000 kg/m^3 and
-    m = rho0 d^3, delta is 510.8 Pa per kg/m^3; it scales as 1 / (dt m)^2."""
+    the default mass (rho0 d^3 within 3e-5), delta is 510.8 Pa per kg/m^3;
+    it scales as 1 / (dt m)^2."""
     p = SolverParams(particle_radius=0.0125, time_step=0.0012, box_min=(0, 0, 0),
                      box_max=(1, 1, 1))
     d1 = Solver(p, np.full((1, 3), 0.5)).delta
@@ -145,17 +215,23 @@ def test_delta_has_the_scale_of_the_paper_setting():
 R_WALL = 0.02                      # particle radius of the wall tests [m]
 D_WALL, H_WALL = 2 * R_WALL, 4 * R_WALL
 RHO0 = 1000.0
-M_WALL = RHO0 * D_WALL**3
 GRAVITY = (3.0, 0.0, -9.81)        # a lateral part, to read the tangential tensor
 
 
-@pytest.fixture(scope="module")
-def wall_sim(internals):
+def wall_mass(kind):
+    from weir.core import lattice_mass
+    return lattice_mass(R_WALL, RHO0, kind)
+
+
+@pytest.fixture(scope="module", params=KERNELS)
+def wall_sim(internals, request):
+    """(the core's simulation object, its kernel's name)."""
     ffi, lib = internals
     p = ffi.new("weir_params *")
+    p.kernel = KERNELS.index(request.param)
     p.particle_radius = R_WALL
     p.rest_density = RHO0
-    p.mass = M_WALL
+    p.mass = wall_mass(request.param)
     p.time_step = 0.001
     p.density_error = p.density_error_p99 = 0.01
     p.min_iterations, p.max_iterations, p.threads = 1, 3, 1
@@ -164,23 +240,22 @@ def wall_sim(internals):
         p.box_min[k], p.box_max[k] = 0.0, 1.0
     sim = lib.weir_sim_new(p, 1)
     assert sim != ffi.NULL, ffi.string(lib.weir_last_error()).decode()
-    return ffi.gc(sim, lib.weir_sim_free)
+    return ffi.gc(sim, lib.weir_sim_free), request.param
 
 
-def half_space_sums(z, offsets=16):
+def half_space_sums(z, kind):
     """Density, normal gradient and the tensor parts M_nn, M_tt that the wall
     beyond a face adds to a particle z in front of it: m sum over the lattice
-    samples (spacing d, first layer r behind the face), averaged over the
-    particle's lateral position (offsets^2 points of the lattice cell)."""
-    o = (np.arange(offsets) + 0.5) / offsets
+    samples (spacing d, first layer r behind the face) on the lattice lines
+    through the particle (the rest lattice continued into the wall)."""
     i = np.arange(-3, 4)
-    ox, oy, a, b, k = np.meshgrid(o, o, i, i, np.arange(3), indexing="ij")
-    dx, dy, dz = (a + ox) * D_WALL, (b + oy) * D_WALL, z + R_WALL + k * D_WALL
+    a, b, k = np.meshgrid(i, i, np.arange(3), indexing="ij")
+    dx, dy, dz = a * D_WALL, b * D_WALL, z + R_WALL + k * D_WALL
     dist = np.sqrt(dx * dx + dy * dy + dz * dz)
-    w, g = kernel_w(dist, H_WALL), -kernel_g(dist, H_WALL)
-    n = offsets**2
-    return (M_WALL * w.sum() / n, M_WALL * (g * dz).sum() / n,
-            M_WALL * (g * dz * dz).sum() / n, M_WALL * (g * 0.5 * (dx * dx + dy * dy)).sum() / n)
+    w, g = kernel_w(dist, H_WALL, kind), -kernel_g(dist, H_WALL, kind)
+    m = wall_mass(kind)
+    return (m * w.sum(), m * (g * dz).sum(), m * (g * dz * dz).sum(),
+            m * (g * 0.5 * (dx * dx + dy * dy)).sum())
 
 
 DISTANCES = [0.0, 0.3, 1.0, 1.7, 2.0, 2.5, 3.2, 3.99]   # in particle radii
@@ -189,9 +264,10 @@ DISTANCES = [0.0, 0.3, 1.0, 1.7, 2.0, 2.5, 3.2, 3.99]   # in particle radii
 def test_wall_tables_equal_half_space_sums(internals, wall_sim):
     """walls.c's tables, read by a particle at distance z from the floor
     (every other face farther than h), against the sums over the lattice
-    beyond the floor. The tolerances hold the tables' 4 x 4 lateral average
-    and float32; a first layer 0.01 r off moves rho_w at z = r by 3 kg/m^3."""
+    beyond the floor. The tolerances hold the tables' interpolation and
+    float32; a first layer 0.01 r off moves rho_w at z = r by 3 kg/m^3."""
     ffi, lib = internals
+    wall_sim, kind = wall_sim
     got = {"rho": [], "grad": [], "mnn": [], "mtt": []}
     want = {key: [] for key in got}
     for z in DISTANCES:
@@ -205,55 +281,69 @@ def test_wall_tables_equal_half_space_sums(internals, wall_sim):
         # a = -(1/rho0) M g, M = M_nn n n^T + M_tt (I - n n^T), n = e_z
         got["mnn"].append(-RHO0 * a[2] / GRAVITY[2])
         got["mtt"].append(-RHO0 * a[0] / GRAVITY[0])
-        for key, value in zip(want, half_space_sums(zr)):
+        for key, value in zip(want, half_space_sums(zr, kind)):
             want[key].append(value)
     for key, atol in (("rho", 0.1), ("grad", 2e-4), ("mnn", 5e-4), ("mtt", 5e-4)):
         g, w = np.array(got[key]), np.array(want[key])
         scale = 1.0 if key == "rho" else np.abs(w).max()
         assert np.abs(g - w).max() <= atol * scale, (key, g, w)
-    # A particle on the face has half its neighbourhood in the wall.
-    assert got["rho"][0] == pytest.approx(RHO0 / 2, rel=1e-3)
+    # A particle on the face has half its neighbourhood in the wall: half
+    # the sum over the whole lattice, whose rows lie r off the particle.
+    i = np.arange(-3, 4)
+    a, b, k = np.meshgrid(i, i, np.arange(-3, 3), indexing="ij")
+    full = np.sqrt((a * D_WALL) ** 2 + (b * D_WALL) ** 2 + (R_WALL + k * D_WALL) ** 2)
+    half = 0.5 * wall_mass(kind) * kernel_w(full, H_WALL, kind).sum()
+    assert got["rho"][0] == pytest.approx(half, rel=1e-3)
+    assert half == pytest.approx(RHO0 / 2, rel=0.03)
     # From h on the wall is out of reach.
     assert lib.walls_density(wall_sim, 0.5, 0.5, 1.0001 * H_WALL) == 0.0
 
 
-def union_sums(za, zb, offsets=32):
+def edge_sums(za, zb, kind, union=True):
     """Density and the gradient along both normals from the samples beyond
-    the floor (z < 0) or the wall y < 0, each counted once, on the lattice
-    that continues both faces; averaged over the position along the edge."""
-    o = (np.arange(offsets) + 0.5) / offsets
+    the floor (z < 0) or the wall y < 0, each counted once (union), or from
+    those beyond both (the quarter-space, union=False), on the lattice that
+    continues both faces and runs through the particle along the edge."""
     i = np.arange(-4, 5)
-    ox, c, a, b = np.meshgrid(o, i, i, i, indexing="ij")
-    beyond = (a >= 0) | (b >= 0)
-    dx, dz, dy = (c + ox) * D_WALL, za + R_WALL + a * D_WALL, zb + R_WALL + b * D_WALL
+    c, a, b = np.meshgrid(i, i, i, indexing="ij")
+    beyond = ((a >= 0) | (b >= 0)) if union else ((a >= 0) & (b >= 0))
+    dx, dz, dy = c * D_WALL, za + R_WALL + a * D_WALL, zb + R_WALL + b * D_WALL
     dist = np.sqrt(dx * dx + dy * dy + dz * dz)
-    w, g = kernel_w(dist, H_WALL) * beyond, -kernel_g(dist, H_WALL) * beyond
-    return (M_WALL * w.sum() / offsets, M_WALL * (g * dz).sum() / offsets,
-            M_WALL * (g * dy).sum() / offsets)
+    w, g = kernel_w(dist, H_WALL, kind) * beyond, -kernel_g(dist, H_WALL, kind) * beyond
+    m = wall_mass(kind)
+    return m * w.sum(), m * (g * dz).sum(), m * (g * dy).sum()
 
 
-@pytest.mark.parametrize("za, zb", [(1.0, 1.0), (0.5, 1.5), (2.0, 1.0), (1.0, 3.0), (0.0, 0.0)])
+@pytest.mark.parametrize("za, zb", [(1.0, 1.0), (0.5, 1.5), (2.0, 1.0), (1.0, 3.0), (0.0, 0.0),
+                                    (3.0, 1.0)])
 def test_wall_tables_at_an_edge_count_the_quarter_space_once(internals, wall_sim, za, zb):
     """Beside the edge of the floor and the wall y = 0, the two half-spaces
-    overlap in a quarter-space; walls.c subtracts it once (its edge tables).
-    Against the direct sum over the union of both half-spaces."""
+    overlap in a quarter-space; walls.c subtracts it once (its edge tables):
+    against each face's lattice sum (on the lattice lines through the
+    particle, as the tables take it) less the direct sum over the
+    quarter-space. A particle on the rest lattice (za and zb odd) reads
+    the direct sum over the union of both half-spaces."""
     ffi, lib = internals
+    wall_sim, kind = wall_sim
     y, z = zb * R_WALL, za * R_WALL
-    rho, gz, gy = union_sums(z, y)
+    floor, wall = half_space_sums(z, kind), half_space_sums(y, kind)
+    rho_q, gz_q, gy_q = edge_sums(z, y, kind, union=False)
+    rho = floor[0] + wall[0] - rho_q
     assert lib.walls_density(wall_sim, 0.5, y, z) == pytest.approx(rho, abs=0.3)
     g = ffi.new("float[3]")
     lib.walls_gradient(wall_sim, 0.5, y, z, g)
-    # The gradient tables average over the particle's position across the
-    # lattice; beside a second face the lattice is aligned with the particle
-    # across that face, which alone moves the gradient by 1 % of its value at
-    # the face (at (1.0, 3.0) no quarter-space is in reach): the tolerance.
-    tol = 0.015 * half_space_sums(0.0)[1]
-    assert g[2] == pytest.approx(gz, abs=tol)
-    assert g[1] == pytest.approx(gy, abs=tol)
+    # The tables interpolate in distance: the tolerance, 1.5 % of the
+    # gradient at the face (at (1.0, 3.0) no quarter-space is in reach).
+    tol = 0.015 * half_space_sums(0.0, kind)[1]
+    assert g[2] == pytest.approx(floor[1] - gz_q, abs=tol)
+    assert g[1] == pytest.approx(wall[1] - gy_q, abs=tol)
+    if za % 2 == 1 and zb % 2 == 1:
+        union = edge_sums(z, y, kind)
+        assert rho == pytest.approx(union[0], rel=1e-9)
+        assert lib.walls_density(wall_sim, 0.5, y, z) == pytest.approx(union[0], abs=0.3)
     if za + zb <= 2.0:   # the test can tell: the overlap is far beyond the tolerances
-        floor, wall = half_space_sums(z), half_space_sums(y)
-        assert floor[0] + wall[0] - rho > 10 * 0.3
-        assert floor[1] - gz > 3 * tol
+        assert rho_q > 10 * 0.3
+        assert gz_q > 2 * tol
 
 
 # --- SIMD against scalar, per function ------------------------------------------
@@ -291,7 +381,7 @@ def neighbourhood(rng, count):
     return rows, nb, i, 5, 5 + count
 
 
-def numpy_sums(rows, nb, i, k0, k1, axis, plane):
+def numpy_sums(rows, nb, i, k0, k1, axis, plane, kind):
     """The sums of sums.c in float64 (wsum, grad_sum, wall pressure, xsph),
     and the scale of each that float32 rounding is measured against."""
     x, y, z, pr, vx, vy, vz = (a.astype(np.float64) for a in rows)
@@ -299,28 +389,27 @@ def numpy_sums(rows, nb, i, k0, k1, axis, plane):
     j = nb[k0:k1].astype(np.int64)
     d = np.stack([x[i] - x[j], y[i] - y[j], z[i] - z[j]], axis=1)
     r = np.linalg.norm(d, axis=1)
-    w = kernel_w(r, h)
-    wsum = kernel_w(0.0, h) + w.sum()
-    f = (pr[i] + pr[j]) * kernel_g(r, h)
+    w = kernel_w(r, h, kind)
+    wsum = kernel_w(0.0, h, kind) + w.sum()
+    f = (pr[i] + pr[j]) * kernel_g(r, h, kind)
     grad = (f[:, None] * d).sum(axis=0)
     xi = np.array([x[i], y[i], z[i]])
     if axis >= 0:
         dm = d.copy()
         dm[:, axis] = xi[axis] + np.array([x, y, z])[axis][j] - 2 * plane
-        wm = kernel_w(np.linalg.norm(dm, axis=1), h)
-        w0 = kernel_w(2 * abs(xi[axis] - plane), h)
+        wm = kernel_w(np.linalg.norm(dm, axis=1), h, kind)
+        w0 = kernel_w(2 * abs(xi[axis] - plane), h, kind)
     else:
-        wm, w0 = w, kernel_w(0.0, h)
+        wm, w0 = w, kernel_w(0.0, h, kind)
     ws = w0 + wm.sum()
     pw = (w0 * pr[i] + (wm * pr[j]).sum()) / ws if ws > 0 else pr[i]
     v = np.stack([vx[j] - vx[i], vy[j] - vy[i], vz[j] - vz[i]], axis=1)
     xsph = np.concatenate([(v * w[:, None]).sum(axis=0), (d * w[:, None]).sum(axis=0)])
     # What a float32 sum can be held to: the sum of the largest each term
-    # could be (W <= W(0), |grad W| <= its maximum, at q = 1/3); near h a
-    # term's own relative error is large (1 - q cancels) but the term tiny.
-    w_max = kernel_w(0.0, h)
-    g_max = 48.0 / (np.pi * h**3) / (3 * h)
-    scale = dict(wsum=w_max * (1 + len(j)), grad=np.abs(pr[i] + pr[j]).sum() * g_max,
+    # could be (W <= W(0), |grad W| <= its maximum); near h a term's own
+    # relative error is large (1 - q cancels) but the term tiny.
+    w_max = kernel_w(0.0, h, kind)
+    scale = dict(wsum=w_max * (1 + len(j)), grad=np.abs(pr[i] + pr[j]).sum() * g_max(h, kind),
                  pw=np.abs(pr).max(),
                  xsph=w_max * np.concatenate([np.abs(v).sum(axis=0), np.full(3, h * len(j))]))
     return dict(wsum=wsum, grad=grad, pw=pw, xsph=xsph), scale
@@ -329,12 +418,12 @@ def numpy_sums(rows, nb, i, k0, k1, axis, plane):
 SUMS = ("wsum", "grad_sum", "grad_wall_sum", "xsph_sum")
 
 
-def call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, table=None):
+def call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, kind, table=None):
     """The four sums of prefix ("scalar" or "simd"), or through the entries
     of table (lib.sums_scalar, lib.sums_simd) if given."""
     x, y, z, pr, vx, vy, vz = (ffi.from_buffer("float[]", a) for a in rows)
     nbp = ffi.from_buffer("uint16_t[]", nb)
-    ker = ffi.new("kernel_t *", lib.kernel_make(float(H)))
+    ker = ffi.new("kernel_t *", lib.kernel_make(float(H), KERNELS.index(kind)))
     fn = {name: getattr(table, name) if table is not None else getattr(lib, f"{prefix}_{name}")
           for name in SUMS}
     s3, s3w, s6 = ffi.new("float[3]"), ffi.new("float[3]"), ffi.new("float[6]")
@@ -371,16 +460,18 @@ def check_close(got, ref, scale):
     assert np.all(np.abs(got["xsph"] - ref["xsph"]) <= 2e-6 * scale["xsph"])
 
 
-def test_scalar_sums_equal_numpy(internals):
+@pytest.mark.parametrize("kind", KERNELS)
+def test_scalar_sums_equal_numpy(internals, kind):
     """sums.c's loops, the reference of the SIMD path, against float64."""
     ffi, lib = internals
     for rows, nb, i, k0, k1, axis, plane in cases(11):
-        want, scale = numpy_sums(rows, nb, i, k0, k1, axis, plane)
-        got = call_sums(ffi, lib, "scalar", rows, nb, i, k0, k1, axis, plane)
+        want, scale = numpy_sums(rows, nb, i, k0, k1, axis, plane, kind)
+        got = call_sums(ffi, lib, "scalar", rows, nb, i, k0, k1, axis, plane, kind)
         check_close(got, want, scale)
 
 
-def test_simd_sums_equal_scalar_per_function(internals, monkeypatch):
+@pytest.mark.parametrize("kind", KERNELS)
+def test_simd_sums_equal_scalar_per_function(internals, monkeypatch, kind):
     """Each simd_* sum against its scalar_* twin and against float64, on the
     same neighbourhoods: the same kernel values, added in another order."""
     ffi, lib = internals
@@ -389,16 +480,17 @@ def test_simd_sums_equal_scalar_per_function(internals, monkeypatch):
         pytest.skip("this CPU has no AVX2: simd.c's sums cannot run here")
     differ = 0
     for rows, nb, i, k0, k1, axis, plane in cases(12):
-        want, scale = numpy_sums(rows, nb, i, k0, k1, axis, plane)
-        scalar = call_sums(ffi, lib, "scalar", rows, nb, i, k0, k1, axis, plane)
-        simd = call_sums(ffi, lib, "simd", rows, nb, i, k0, k1, axis, plane)
+        want, scale = numpy_sums(rows, nb, i, k0, k1, axis, plane, kind)
+        scalar = call_sums(ffi, lib, "scalar", rows, nb, i, k0, k1, axis, plane, kind)
+        simd = call_sums(ffi, lib, "simd", rows, nb, i, k0, k1, axis, plane, kind)
         check_close(simd, want, scale)
         check_close(simd, scalar, scale)
         differ += not np.array_equal(simd["grad"], scalar["grad"])
     assert differ > 0   # the vector path ran: its sums round differently somewhere
 
 
-def test_the_step_tables_hold_the_twins(internals):
+@pytest.mark.parametrize("kind", KERNELS)
+def test_the_step_tables_hold_the_twins(internals, kind):
     """pcisph.c calls through sums_scalar or sums_simd: each entry computes
     what the function of its name does, to the bit."""
     ffi, lib = internals
@@ -407,7 +499,7 @@ def test_the_step_tables_hold_the_twins(internals):
         tables.append(("simd", lib.sums_simd))
     for rows, nb, i, k0, k1, axis, plane in cases(13):
         for prefix, table in tables:
-            direct = call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane)
-            via = call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, table)
+            direct = call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, kind)
+            via = call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, kind, table)
             for key, value in direct.items():
                 assert np.array_equal(via[key], value), (prefix, key)

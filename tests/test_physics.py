@@ -91,7 +91,9 @@ def test_dam_break_stays_in_container_and_conserves_particles(dam_runs):
     sim, stats, pos, _ = dam_runs[0]
     assert sim.n == 10 * 12 * 16
     assert np.array_equal(np.sort(sim.ids), np.arange(sim.n))
-    assert sim.n * sim.params.particle_mass == pytest.approx(1000.0 * 10 * 12 * 16 * D**3)
+    # the mass of rho0 times the block's volume, to the 3e-5 of the lattice mass
+    assert sim.n * sim.params.particle_mass == pytest.approx(1000.0 * 10 * 12 * 16 * D**3,
+                                                             rel=3e-5)
     assert np.isfinite(pos).all()
     # the dam did break: the front moved well beyond the initial 0.25 m
     assert pos[0].max() > 0.5

@@ -18,6 +18,7 @@ import trimesh
 from conftest import ROOT, SMALL_SCENE_PARTICLES
 from weir import cli
 from weir import assemble
+from weir.core import lattice_mass
 from weir.scene import (Fluid, FluidMesh, Obstacle, Output, Scene, SceneError, Simulation,
                         load_scene, parse_scene)
 
@@ -419,7 +420,10 @@ def test_solver_params(scene_dict, write_scene):
     assert p.mass == 0.002 and p.particle_mass == 0.002 and p.viscosity == 0.05
     assert p.threads == 1
     assert p.box_max == (0.6, 0.3, 0.5)
-    assert assemble.solver_params(load_scene(DAM_BREAK)).particle_mass == pytest.approx(0.015625)
+    # the default: the mass at which the rest lattice reads rho0, rho0 d^3 within 3e-5
+    mass = assemble.solver_params(load_scene(DAM_BREAK)).particle_mass
+    assert mass == pytest.approx(lattice_mass(0.0125, 1000.0), rel=1e-12)
+    assert mass == pytest.approx(0.015625, rel=3e-5)
 
 
 def test_too_many_particles_for_memory_fails_fast(write_scene, tmp_path, capsys):

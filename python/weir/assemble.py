@@ -127,7 +127,8 @@ def solver_params(scene: Scene, threads: int | None = None):
         density_error=sim.density_error, min_iterations=sim.min_iterations,
         max_iterations=sim.max_iterations, gravity=sim.gravity,
         threads=core.threads_to_use(sim.threads if threads is None else threads),
-        mass=fluid.mass or None, density_error_p99=sim.density_error_p99, **boundary)
+        mass=fluid.mass or None, density_error_p99=sim.density_error_p99, kernel=sim.kernel,
+        **boundary)
 
 
 def fluid_particles(scene: Scene) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,7 @@ if "OMP_WAIT_POLICY" not in os.environ:
 
 from ._weir_core import ffi, lib  # noqa: E402  (reads the variables above when loaded)
 from .errors import SimulationError, WeirError
-from .methods import FREE_SURFACE, NAMES
+from .methods import FREE_SURFACE, KERNELS, NAMES
 
 
 def check_array(name: str, a: np.ndarray, dtype, shape: tuple, writeable: bool = True) -> None:
@@ -54,7 +54,8 @@ def _check(status: int) -> None:
 #: The core's boundary models in the order of its ``weir_method`` enum.
 METHODS: tuple[str, ...] = tuple(
     ffi.string(lib.weir_method_name(k)).decode() for k in range(lib.WEIR_METHOD_COUNT))
-if METHODS != NAMES or lib.WEIR_SURFACE_COUNT != len(FREE_SURFACE):
+if (METHODS != NAMES or lib.WEIR_SURFACE_COUNT != len(FREE_SURFACE)
+        or lib.WEIR_KERNEL_COUNT != len(KERNELS)):
     raise ImportError(f"the compiled core's boundary models {METHODS} differ from "
                       f"weir.methods {NAMES}: rebuild the core (python build.py)")
 
@@ -74,7 +75,8 @@ class SolverParams:
     box_min, box_max : container interior in m.
     threads : OpenMP threads, 0 = all cores, at most MAX_THREADS (a scene's
         are capped at the usable cores: ``threads_to_use``).
-    mass : particle mass in kg; None derives rho0 * (2r)^3.
+    mass : particle mass in kg; None: the mass at which the rest lattice of
+        spacing 2r reads rho0 (``lattice_mass``).
     method : boundary method for solids, "nie" (the paper) or "ihmsen" (baseline).
     free_surface : what keeps the free surface from clumping, one of ``FREE_SURFACE``:
         "corrected_kernel" (the paper's eqs. (10)-(11): no pressure increment
@@ -82,6 +84,7 @@ class SolverParams:
         "none".
     surface_tension : Becker & Teschner kappa (1/s^2 per neighbour m^3), 0 = off.
     friction : share of tangential velocity the ihmsen baseline removes at solids.
+    kernel : the SPH kernel, one of ``KERNELS``: "cubic" (the paper's) or "wendland" (C2).
     """
 
     particle_radius: float
@@ -101,6 +104,7 @@ class SolverParams:
     free_surface: str = "corrected_kernel"
     surface_tension: float = 0.0
     friction: float = 0.0
+    kernel: str = "cubic"
 
     @property
     def spacing(self) -> float:
@@ -114,8 +118,12 @@ class SolverParams:
 
     @property
     def particle_mass(self) -> float:
-        """Mass in kg (rho0 d^3 unless given)."""
-        return self.mass if self.mass is not None else self.rest_density * self.spacing**3
+        """Mass in kg (``lattice_mass`` unless given)."""
+        if self.mass is not None:
+            return self.mass
+        if not self.particle_radius > 0.0 or self.kernel not in KERNELS:
+            return self.rest_density * self.spacing**3  # to_c names the bad value
+        return lattice_mass(self.particle_radius, self.rest_density, self.kernel)
 
     def to_c(self):
         c = ffi.new("weir_params *")
@@ -138,6 +146,9 @@ class SolverParams:
             raise WeirError(f"free_surface must be one of {', '.join(FREE_SURFACE)}, "
                             f"got {self.free_surface!r}")
         c.free_surface = FREE_SURFACE.index(self.free_surface)
+        if self.kernel not in KERNELS:
+            raise WeirError(f"kernel must be one of {', '.join(KERNELS)}, got {self.kernel!r}")
+        c.kernel = KERNELS.index(self.kernel)
         c.surface_tension = self.surface_tension
         c.friction = self.friction
         for k in range(3):
@@ -424,14 +435,29 @@ class Solver:
         return np.ascontiguousarray(self.vel.T)
 
 
-def kernel(r, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cubic spline W(r) and dW/dr (1/m^3, 1/m^4) for distances ``r`` (m), support h."""
+def kernel(r, h: float, kind: str = "cubic") -> tuple[np.ndarray, np.ndarray]:
+    """W(r) and dW/dr (1/m^3, 1/m^4) of the kernel ``kind`` (one of
+    ``KERNELS``) for distances ``r`` (m), support h."""
+    if kind not in KERNELS:
+        raise WeirError(f"kernel must be one of {', '.join(KERNELS)}, got {kind!r}")
     r = np.ascontiguousarray(r, dtype=np.float64)
     n = r.size
     w = np.zeros(n, np.float64)
     dw = np.zeros(n, np.float64)
     _check(lib.weir_kernel(
-        h, _ptr("double *", "r", r.reshape(-1), np.float64, (n,), writeable=False), n,
+        h, KERNELS.index(kind),
+        _ptr("double *", "r", r.reshape(-1), np.float64, (n,), writeable=False), n,
         _ptr("double *", "w", w, np.float64, (n,)),
         _ptr("double *", "dw", dw, np.float64, (n,))))
     return w.reshape(r.shape), dw.reshape(r.shape)
+
+
+def lattice_mass(particle_radius: float, rest_density: float, kind: str = "cubic") -> float:
+    """The particle mass in kg at which a particle inside the simple cubic
+    rest lattice of spacing d = 2r reads rho0: rho0 / sum_j W(x_i - x_j).
+    The cubic spline's sum is 1.00003 / d^3, Wendland C2's 1.034 / d^3."""
+    d = 2.0 * particle_radius
+    g = np.arange(-2, 3) * d  # the support 2d reaches two rows
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    w, _ = kernel(np.sqrt(x * x + y * y + z * z), 4.0 * particle_radius, kind)
+    return rest_density / float(w.sum())

@@ -1,5 +1,5 @@
 """The solver's named choices: boundary models for solids (in the order of
-the core's ``weir_method``) and free-surface treatments.
+the core's ``weir_method``), free-surface treatments and kernels.
 
 One list for the scene schema, the command line, ``weir compare`` and the
 Blender add-on (which holds this file as ``weir_liquid/methods.py``), so it
@@ -34,3 +34,6 @@ PAPER = "nie"
 #: What keeps the free surface from pulling itself together, in the order of
 #: the core's ``weir_free_surface``; the first is the default.
 FREE_SURFACE: tuple[str, ...] = ("corrected_kernel", "clamp", "none")
+
+#: The SPH kernel, in the order of the core's ``weir_kernel_type``.
+KERNELS: tuple[str, ...] = ("cubic", "wendland")

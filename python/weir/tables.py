@@ -19,7 +19,7 @@ from .errors import WeirError
 from .schema import fail as _fail
 from .schema import label as _label
 from .schema import show as _show
-from .methods import FREE_SURFACE
+from .methods import FREE_SURFACE, KERNELS
 from .methods import NAMES as METHOD_NAMES
 from .shapes import DEFAULT_TEXT, SHAPES
 
@@ -96,6 +96,9 @@ class Simulation:
     friction : float
         Tangential factor, 0 (free slip) to 1, of the ihmsen baseline's
         velocity correction at solids.
+    kernel : str
+        The SPH kernel, one of ``weir.methods.KERNELS``: "cubic" (the
+        paper's cubic spline) or "wendland" (Wendland C2).
     """
 
     particle_radius: float = schema.key(schema.number, 0.0125, schema.within(1e-4, 10.0, "m"))
@@ -113,6 +116,7 @@ class Simulation:
     free_surface: str = schema.key(schema.string, FREE_SURFACE[0], schema.one_of(*FREE_SURFACE))
     surface_tension: float = schema.key(schema.number, 0.0, schema.within(0, 1e4))
     friction: float = schema.key(schema.number, 0.0, schema.closed_interval(0, 1))
+    kernel: str = schema.key(schema.string, "cubic", schema.one_of(*KERNELS))
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,8 @@ class Fluid:
     viscosity : float
         XSPH coefficient, dimensionless, 0 (inviscid) to 1.
     mass : float
-        Particle mass in kg; 0 derives rho0 * (2r)^3.
+        Particle mass in kg; 0 derives the mass at which the rest lattice
+        of spacing 2r reads rho0 (rho0 * (2r)^3 for the cubic spline).
     """
 
     rest_density: float = schema.key(schema.number, 1000.0, schema.within(1.0, 1e5, "kg/m^3"))
