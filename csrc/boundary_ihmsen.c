@@ -16,7 +16,10 @@
  * a fluid particle whose distance to the nearest boundary particle, along
  * that particle's normal, is below 2r is moved back out to 2r along the
  * normal (the boundary particles lie r inside the solid's surface, so this
- * keeps the particle's own radius r outside it); its velocity loses the
+ * keeps the particle's own radius r outside it), but at most r / 10 beyond
+ * its distance at the start of the step (a particle beside a sheet's border,
+ * level with the sheet, was otherwise moved 2r in one prediction onto a
+ * neighbour and blew it out of the liquid: docs/method.md); its velocity loses the
  * component into the solid and the share `friction` of its tangential part.
  * This runs on the predicted positions after each prediction and on the
  * final state after integration.
@@ -62,13 +65,18 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
     if (kb < 0)
         return 0;
     float nrm[3] = {bn[kb], bn[hc + kb], bn[2 * hc + kb]};
-    float dist = 0.0f;
-    for (int c = 0; c < 3; c++)
+    float dist = 0.0f, dist0 = 0.0f;
+    for (int c = 0; c < 3; c++) {
         dist += (x[c * n + i] - bx[c * hc + kb]) * nrm[c];
+        dist0 += (f->x0[c * n + i] - bx[c * hc + kb]) * nrm[c];
+    }
     if (dist >= r)
         return 0;
+    /* out to 2r, but at most r / 10 (here 2r / 20) past where the step began */
+    float push = r - dist, back = (dist0 > dist ? dist0 - dist : 0.0f) + 0.05f * r;
+    push = push < back ? push : back;
     for (int c = 0; c < 3; c++)
-        x[c * n + i] += (r - dist) * nrm[c];
+        x[c * n + i] += push * nrm[c];
     if (!v)
         return 1;
     float vn = v[i] * nrm[0] + v[n + i] * nrm[1] + v[2 * n + i] * nrm[2];
