@@ -1,7 +1,7 @@
 """Why a column at rest moves: speeds, their direction and where the fastest is.
 
     .venv/bin/python bench/rest_column.py [--seconds 1.5] [--viscosity 0.01]
-        [--iterations 3] [--squeeze 0]
+        [--iterations 3] [--squeeze 0] [--kernel cubic]
 
 The column of issue 13's finding 9 (the validation case `at_rest_speed`):
 15 x 15 x 20 particles at 2r (r = 0.01 m), flush with the walls of a
@@ -41,6 +41,7 @@ def main() -> None:
     ap.add_argument("--viscosity", type=float, default=0.01)
     ap.add_argument("--iterations", type=int, default=3, help="min_iterations")
     ap.add_argument("--squeeze", type=float, default=0.0)
+    ap.add_argument("--kernel", default="cubic", choices=core.KERNELS)
     args = ap.parse_args()
     pos = R + np.indices(SHAPE).reshape(3, -1).T * D
     s = args.squeeze
@@ -50,7 +51,7 @@ def main() -> None:
         box_max, gravity = (0.3, 0.3, SHAPE[2] * D * (1.0 - s)), (0.0, 0.0, 0.0)
     params = core.SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
                                box_max=box_max, gravity=gravity, viscosity=args.viscosity,
-                               min_iterations=args.iterations, threads=1)
+                               min_iterations=args.iterations, threads=1, kernel=args.kernel)
     sim = core.Solver(params, pos)
     late = Counter()
     print("| t (s) | max | p99 | median | rms horizontal | rms vertical | KE (J) | fastest |")
