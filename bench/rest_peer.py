@@ -7,7 +7,8 @@ The same water in both: 20 x 20 fluid particles wide, 8 high, at 2r (r =
 dt 0.001 s. Each simulator treats the walls its own standard way (Weir:
 wall weights, fluid r from each face; SPlisHSPlasH: Akinci 2012 boundary
 particles, fluid 2r from them). Rows: viscosity off and XSPH 0.01 (Weir's
-default), SPlisHSPlasH's PCISPH and DFSPH, each at its 1 % rule. Prints the
+default); Weir with either kernel, SPlisHSPlasH's PCISPH and DFSPH, each at
+its 1 % rule. Prints the
 largest speed at 0.1, 0.5, 1.0 and the end, and overall (m/s).
 """
 import json
@@ -42,7 +43,7 @@ print("PEER " + json.dumps(speeds), flush=True)
 """
 
 
-def weir_speeds(viscosity: float, seconds: float) -> list:
+def weir_speeds(viscosity: float, seconds: float, kernel: str) -> list:
     import numpy as np
     from weir.core import Solver, SolverParams
     r, d = benchlib.R, 2 * benchlib.R
@@ -50,7 +51,8 @@ def weir_speeds(viscosity: float, seconds: float) -> list:
     pos = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     width = N * d
     sim = Solver(SolverParams(particle_radius=r, time_step=0.001, box_min=(0, 0, 0),
-                              box_max=(width, width, 0.6), viscosity=viscosity), pos)
+                              box_max=(width, width, 0.6), viscosity=viscosity, kernel=kernel),
+                 pos)
     return [sim.step().max_speed for _ in range(int(round(seconds / 0.001)))]
 
 
@@ -98,7 +100,9 @@ def main():
     print("| simulator, viscosity | first step | 0.1 s | 0.5 s | 1.0 s | end | largest |")
     print("|---|---|---|---|---|---|---|")
     for visc in (0.0, 0.01):
-        print(row(f"Weir PCISPH, XSPH {visc}", weir_speeds(visc, args.seconds)), flush=True)
+        for kernel in ("cubic", "wendland"):
+            print(row(f"Weir PCISPH {kernel}, XSPH {visc}", weir_speeds(visc, args.seconds, kernel)),
+                  flush=True)
         for method in ("PCISPH", "DFSPH"):
             print(row(f"SPlisHSPlasH {method}, XSPH {visc}",
                       peer_speeds(args.peer_dir, method, visc, args.seconds)), flush=True)
