@@ -212,7 +212,7 @@ def _parameters(scene: Scene, runs: list[Run]) -> list[str]:
         ("Resolution", scene.resolution or "the file's own values"),
         ("Fluid particles", fluid),
         ("Particle radius r", f"{sim.particle_radius:g} m (spacing {scene.spacing:g} m, "
-                              f"kernel support {4 * sim.particle_radius:g} m)"),
+                              f"{sim.kernel} kernel, support {4 * sim.particle_radius:g} m)"),
         ("Time step", f"{scene.step_time:.4g} s, {scene.steps_per_frame} steps per frame"),
         ("Frames", f"{sim.frames} at {sim.fps:g} fps ({total:.3g} s simulated)"),
         ("PCISPH", f"density error threshold {100 * sim.density_error:g} %, "
