@@ -19,8 +19,9 @@
  * keeps the particle's own radius r outside it), but at most r / 10 beyond
  * its distance at the start of the step (a particle beside a sheet's border,
  * level with the sheet, was otherwise moved 2r in one prediction onto a
- * neighbour and blew it out of the liquid: docs/method.md); its velocity loses the
- * component into the solid and the share `friction` of its tangential part.
+ * neighbour and blew it out of the liquid: docs/method.md); its velocity
+ * loses the component into the solid and the share `friction` of its
+ * tangential part.
  * This runs on the predicted positions after each prediction and on the
  * final state after integration.
  */

@@ -33,10 +33,12 @@
 
 typedef struct {
     int32_t type;                      /* a weir_kernel_type */
-    float h, h2, inv_h, k, l_h2, l_h;  /* cubic: k = 8/(pi h^3), l = 48/(pi h^3); */
-    float w0;                          /* Wendland: k = 21/(2 pi h^3), l = 20 k */
+    float h, h2, inv_h, k, l_h2, l_h;  /* W's factor k; g's l / h^2 and l / h */
+    float w0;                          /* W(0) */
 } kernel_t;
 
+/* cubic: k = 8 / (pi h^3), l = 48 / (pi h^3); Wendland: k = 21 / (2 pi h^3),
+ * l = 20 k, times the lattice factor below */
 static inline kernel_t kernel_make(double h, int32_t type)
 {
     kernel_t c;

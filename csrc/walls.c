@@ -12,8 +12,9 @@
  * for a particle on the lattice's own lines (no lateral offset to it), so
  * that a fluid at rest on the lattice reads rho0 next to a wall; averaged
  * over the offsets instead, they read denser than the lattice there, and
- * PCISPH's stiffness turns that into a kick along the walls. A particle near a wall then sees the density of a full
- * neighbourhood and needs no boundary particles. The pressure force treats
+ * PCISPH's stiffness turns that into a kick along the walls. A particle
+ * near a wall then sees the density of a full neighbourhood and needs no
+ * boundary particles. The pressure force treats
  * the wall samples as fluid at the wall pressure p_w (pcisph.c: the Shepard
  * average of the neighbours' pressures mirrored across the face, sums.c),
  * a_i += (p_i + p_w) / rho0^2 g_w(z) n, n the face normal pointing into the
