@@ -18,7 +18,6 @@ Prints, for the kernel given, the largest speed (m/s) of:
   1 s and 1.5 s (limit 0.05 m/s).
 """
 import argparse
-import dataclasses
 import sys
 import tempfile
 import time
@@ -29,8 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "python"))
 sys.path.insert(0, str(ROOT / "tests"))
-from weir import assemble, core  # noqa: E402
-from weir.scene import load_scene  # noqa: E402
+from weir import core  # noqa: E402
 import test_boundary_physics as tb  # noqa: E402
 
 # the tank of AROUND_A_SOLID without its solid: flush with four walls and the floor
@@ -55,24 +53,16 @@ def blocks(kw):
 
 
 def scenes(kw):
-    print("| scene | method | first step | 0.5 s | largest after 0.1 s | inside |\n"
+    print("| scene | method | first step | 0.5 s | largest after 0.1 s | most inside |\n"
           "|---|---|---|---|---|---|")
+    overrides = {"simulation": {"kernel": kw["kernel"]}, "fluid": {"viscosity": kw["viscosity"]}}
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in SCENES.items():
-            path = Path(tmp) / "scene.toml"
-            path.write_text(text)
             for method in ("nie", "ihmsen"):
-                scene = load_scene(path, {"simulation": {"method": method}})
-                scene = dataclasses.replace(scene, simulation=dataclasses.replace(
-                    scene.simulation, kernel=kw["kernel"]), fluid=dataclasses.replace(
-                    scene.fluid, viscosity=kw["viscosity"]))
-                setup = assemble.start(scene)
-                sim, solids = setup.solver, setup.solids
-                speeds = [sim.step().max_speed for _ in range(500)]
-                inside = (0 if solids.inside is None
-                          else int(solids.inside.contains(sim.positions()).sum()))
+                _, _, speeds, inside = tb.bake_scene(Path(tmp), text, method, 0.5,
+                                                     overrides=overrides)
                 print(f"| {name} | {method} | {speeds[0]:.3f} | {speeds[-1]:.3f} | "
-                      f"{max(speeds[100:]):.3f} | {inside} |", flush=True)
+                      f"{speeds[100:].max():.3f} | {inside} |", flush=True)
 
 
 def column(kw):

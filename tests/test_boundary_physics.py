@@ -155,11 +155,16 @@ def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
     assert last < 0.03
 
 
-def bake_scene(tmp_path, text, method, seconds, sampling=None):
+def bake_scene(tmp_path, text, method, seconds, sampling=None, overrides=None):
+    """Steps the scene ``text`` (with ``method`` and the tables of keys in
+    ``overrides``) for ``seconds``: the solver, its solids, each step's
+    largest speed and the most particles inside a solid (every 10 steps)."""
     path = tmp_path / "scene.toml"
     path.write_text(text)
-    sim_keys = {"method": method}
-    scene = load_scene(path, {"simulation": sim_keys})
+    tables = {"simulation": {"method": method}}
+    for table, keys in (overrides or {}).items():
+        tables.setdefault(table, {}).update(keys)
+    scene = load_scene(path, tables)
     if sampling:
         import dataclasses
         scene = dataclasses.replace(scene, obstacles=tuple(

@@ -56,8 +56,17 @@ METHODS: tuple[str, ...] = tuple(
     ffi.string(lib.weir_method_name(k)).decode() for k in range(lib.WEIR_METHOD_COUNT))
 if (METHODS != NAMES or lib.WEIR_SURFACE_COUNT != len(FREE_SURFACE)
         or lib.WEIR_KERNEL_COUNT != len(KERNELS)):
-    raise ImportError(f"the compiled core's boundary models {METHODS} differ from "
-                      f"weir.methods {NAMES}: rebuild the core (python build.py)")
+    raise ImportError(f"the compiled core's choices (boundary models {METHODS}, "
+                      f"{lib.WEIR_SURFACE_COUNT} free-surface treatments, "
+                      f"{lib.WEIR_KERNEL_COUNT} kernels) differ from weir.methods: rebuild "
+                      "the core (python build.py)")
+
+
+def _kernel_index(kind: str) -> int:
+    """The core's ``weir_kernel_type`` of the kernel named ``kind``."""
+    if kind not in KERNELS:
+        raise WeirError(f"kernel must be one of {', '.join(KERNELS)}, got {kind!r}")
+    return KERNELS.index(kind)
 
 
 @dataclass(frozen=True)
@@ -121,8 +130,8 @@ class SolverParams:
         """Mass in kg (``lattice_mass`` unless given)."""
         if self.mass is not None:
             return self.mass
-        if not self.particle_radius > 0.0 or self.kernel not in KERNELS:
-            return self.rest_density * self.spacing**3  # to_c names the bad value
+        if not self.particle_radius > 0.0:
+            return self.rest_density * self.spacing**3  # the core names the bad radius
         return lattice_mass(self.particle_radius, self.rest_density, self.kernel)
 
     def to_c(self):
@@ -146,9 +155,7 @@ class SolverParams:
             raise WeirError(f"free_surface must be one of {', '.join(FREE_SURFACE)}, "
                             f"got {self.free_surface!r}")
         c.free_surface = FREE_SURFACE.index(self.free_surface)
-        if self.kernel not in KERNELS:
-            raise WeirError(f"kernel must be one of {', '.join(KERNELS)}, got {self.kernel!r}")
-        c.kernel = KERNELS.index(self.kernel)
+        c.kernel = _kernel_index(self.kernel)
         c.surface_tension = self.surface_tension
         c.friction = self.friction
         for k in range(3):
@@ -438,14 +445,13 @@ class Solver:
 def kernel(r, h: float, kind: str = "cubic") -> tuple[np.ndarray, np.ndarray]:
     """W(r) and dW/dr (1/m^3, 1/m^4) of the kernel ``kind`` (one of
     ``KERNELS``) for distances ``r`` (m), support h."""
-    if kind not in KERNELS:
-        raise WeirError(f"kernel must be one of {', '.join(KERNELS)}, got {kind!r}")
+    index = _kernel_index(kind)
     r = np.ascontiguousarray(r, dtype=np.float64)
     n = r.size
     w = np.zeros(n, np.float64)
     dw = np.zeros(n, np.float64)
     _check(lib.weir_kernel(
-        h, KERNELS.index(kind),
+        h, index,
         _ptr("double *", "r", r.reshape(-1), np.float64, (n,), writeable=False), n,
         _ptr("double *", "w", w, np.float64, (n,)),
         _ptr("double *", "dw", dw, np.float64, (n,))))
