@@ -2,11 +2,12 @@
 resting column.
 
     .venv/bin/python bench/lattice_stability.py [--pressure 2000] [--samples 4000]
+        [--kernel cubic]
 
 Under a uniform pressure P, the symmetric pressure force of Weir's step,
 a_i = -(m / rho0^2) sum_j (p_i + p_j) grad W(x_i - x_j), acts on small
 displacements e_j = e exp(i k.x_j) of a lattice as e'' = -(2 m P / rho0^2) D(k) e,
-with D(k) = sum_j H(x_ij) (1 - cos k.x_ij) and H the Hessian of Weir's
+with D(k) = sum_j H(x_ij) (1 - cos k.x_ij) and H the Hessian of the
 kernel (``weir.core.kernel``, support 4r). A negative eigenvalue of D is a
 mode that grows at sqrt(2 m P |D| / rho0^2); a transverse one leaves the
 density unchanged, so PCISPH's density constraint does not hold it. For
@@ -43,12 +44,12 @@ def lattice(kind: str) -> np.ndarray:
     return x[(r > 0) & (r < H)]
 
 
-def hessians(x: np.ndarray) -> np.ndarray:
+def hessians(x: np.ndarray, kind: str) -> np.ndarray:
     r = np.linalg.norm(x, axis=1)
     u = x / r[:, None]
-    _, dw = core.kernel(r, H)
+    _, dw = core.kernel(r, H, kind)
     e = 1e-4 * D  # W is a piecewise cubic: the central difference of dW is exact off the knots
-    d2w = (core.kernel(r + e, H)[1] - core.kernel(r - e, H)[1]) / (2 * e)
+    d2w = (core.kernel(r + e, H, kind)[1] - core.kernel(r - e, H, kind)[1]) / (2 * e)
     uu = u[:, :, None] * u[:, None, :]
     return d2w[:, None, None] * uu + (dw / r)[:, None, None] * (np.eye(3) - uu)
 
@@ -57,6 +58,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pressure", type=float, default=2000.0, help="Pa (mid-column: 2 kPa)")
     ap.add_argument("--samples", type=int, default=4000)
+    ap.add_argument("--kernel", default="cubic", choices=core.KERNELS)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     ks = rng.uniform(-1.0, 1.0, (args.samples, 3)) * np.pi / (0.5 * D)
@@ -64,11 +66,11 @@ def main() -> None:
     print("| lattice | neighbours | sum W d^3 | min eigenvalue of D (1/d^5) | k (pi/d) | "
           "direction | e-folding at P |")
     print("|---|---|---|---|---|---|---|")
-    w0 = float(core.kernel(np.zeros(1), H)[0][0])
+    w0 = float(core.kernel(np.zeros(1), H, args.kernel)[0][0])
     for kind in ("simple cubic", "bcc", "fcc"):
         x = lattice(kind)
-        h = hessians(x)
-        total = (float(core.kernel(np.linalg.norm(x, axis=1), H)[0].sum()) + w0) * D ** 3
+        h = hessians(x, args.kernel)
+        total = (float(core.kernel(np.linalg.norm(x, axis=1), H, args.kernel)[0].sum()) + w0) * D ** 3
         worst = (np.inf, None, None)
         for k in ks:
             ev, vec = np.linalg.eigh((h * (1.0 - np.cos(x @ k))[:, None, None]).sum(axis=0))

@@ -1,7 +1,7 @@
 """Why a column at rest moves: speeds, their direction and where the fastest is.
 
     .venv/bin/python bench/rest_column.py [--seconds 1.5] [--viscosity 0.01]
-        [--iterations 3] [--squeeze 0] [--kernel cubic]
+        [--iterations 3] [--squeeze 0] [--kernel cubic] [--hollow]
 
 The column of issue 13's finding 9 (the validation case `at_rest_speed`):
 15 x 15 x 20 particles at 2r (r = 0.01 m), flush with the walls of a
@@ -15,6 +15,11 @@ after 1 s.
 ``--squeeze S`` drops gravity and closes the tank at (1 - S) of the column's
 height instead, the column squeezed by S in z alone: whether the lattice
 gives way under a vertical load without any free surface or hydrostatics.
+
+``--hollow`` moves the top layer into the hollows of the layer below (14 x 14
+particles, between the rows) at the height where that layer reads as it does
+under the lattice: whether the top layer's slide into the hollows is what
+moves the column.
 """
 import argparse
 import sys
@@ -27,6 +32,28 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 from weir import core  # noqa: E402
 
 R, D, SHAPE = 0.01, 0.02, (15, 15, 20)
+
+
+def hollow_top(pos: np.ndarray, kind: str) -> np.ndarray:
+    """The lattice with its top layer in the hollows of the layer below, at
+    the height z over it where sum_j W(x_j - x_i) of a particle i below reads
+    what it does with the lattice's top layer."""
+    k = np.arange(-3, 4)
+    a, b = np.meshgrid(k, k, indexing="ij")
+
+    def reading(dx: float, z: float) -> float:
+        r = np.sqrt(((a + dx) * D) ** 2 + ((b + dx) * D) ** 2 + z * z)
+        return float(core.kernel(r, 2 * D, kind)[0].sum())
+
+    want, lo, hi = reading(0.0, D), 0.5 * D, 1.5 * D
+    for _ in range(60):  # the reading falls with z: bisect
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if reading(0.5, mid) > want else (lo, mid)
+    top = pos[:, 2].max()
+    g = R + (np.arange(SHAPE[0] - 1) + 0.5) * D
+    x, y = np.meshgrid(g, g, indexing="ij")
+    layer = np.c_[x.ravel(), y.ravel(), np.full(x.size, top - D + 0.5 * (lo + hi))]
+    return np.vstack([pos[pos[:, 2] < top - 0.5 * D], layer])
 
 
 def place(x: np.ndarray, top: float) -> str:
@@ -42,8 +69,11 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=3, help="min_iterations")
     ap.add_argument("--squeeze", type=float, default=0.0)
     ap.add_argument("--kernel", default="cubic", choices=core.KERNELS)
+    ap.add_argument("--hollow", action="store_true", help="the top layer in the hollows")
     args = ap.parse_args()
     pos = R + np.indices(SHAPE).reshape(3, -1).T * D
+    if args.hollow:
+        pos = hollow_top(pos, args.kernel)
     s = args.squeeze
     box_max, gravity = (0.3, 0.3, 0.6), (0.0, 0.0, -9.81)
     if s:
