@@ -131,6 +131,11 @@ double weir_sim_delta(const weir_sim *s)
     return s->delta;
 }
 
+double weir_sim_sheet_mass(const weir_sim *s)
+{
+    return boundary_sheet_mass(s);
+}
+
 int weir_sim_set_boundary(weir_sim *s, weir_boundary *b)
 {
     return boundary_set(s, b);

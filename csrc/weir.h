@@ -117,6 +117,8 @@ const char *weir_method_name(int32_t method);
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity);
 void weir_sim_free(weir_sim *sim);
 double weir_sim_delta(const weir_sim *sim);
+/* mu [kg/m^2]: the mass per area of a sheet that reads as the missing lattice layer */
+double weir_sim_sheet_mass(const weir_sim *sim);
 int weir_sim_set_boundary(weir_sim *sim, weir_boundary *b);
 int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,

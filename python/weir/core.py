@@ -369,6 +369,23 @@ class Solver:
         """(nb,) boundary masses in kg, as the boundary model sets them (read-only)."""
         return self._read_only(self._bmass)
 
+    def set_boundary_mass(self, mass) -> None:
+        """Replace the boundary masses (nb,) in kg, in ``boundary_pos`` order
+        (``weir.refit``); each must be finite and > 0."""
+        mass = np.asarray(mass, dtype=np.float64)
+        if mass.shape != self._bmass.shape:
+            raise WeirError(f"boundary mass: expected shape {self._bmass.shape}, "
+                            f"got {mass.shape}")
+        if mass.size and not (np.all(np.isfinite(mass)) and mass.min() > 0.0):
+            raise WeirError("boundary mass: every mass must be finite and > 0")
+        self._bmass[:] = mass
+
+    @property
+    def sheet_mass(self) -> float:
+        """mu in kg/m^2: the mass per area of a sheet that reads as the
+        missing lattice layer one spacing from the fluid (boundary.c)."""
+        return lib.weir_sim_sheet_mass(self._sim)
+
     def _particles(self):
         n = self.n
         p = ffi.new("weir_particles *")
