@@ -6,8 +6,10 @@
 Prints, for the kernel given, the largest speed (m/s) of:
 
 - **block**: a 20 x 20 x 8 block whose bottom layer lies d above a sampled
-  plane (tests/test_boundary_physics.py's ``rest_on_plane``), g = 9.81 and
-  g = 0, each method and sampling: after the first step, after 1 s, and the
+  plane (tests/test_boundary_physics.py's ``rest_on_plane``; the paper's
+  method on the even and random samplings with the masses of ``weir.refit``,
+  as a scene's obstacles get them), g = 9.81 and g = 0, each method and
+  sampling: after the first step, after 1 s, and the
   bottom layer's height above the plane in units of d (limits: 0.05 m/s,
   0.02 m/s, 1 within 5 %).
 - **scene**: the ordinary scenes of findings 1, 3 and 4 through the bake's
@@ -44,7 +46,9 @@ def blocks(kw):
     for g in (9.81, 0.0):
         for method, sampling in BLOCKS:
             try:
-                first, last, gap = tb.rest_on_plane(method, tb.PLANES[sampling](0.1), g, **kw)
+                first, last, gap = tb.rest_on_plane(
+                    method, tb.PLANES[sampling](0.1), g, **kw,
+                    refitted=method == "nie" and sampling in ("even", "random"))
             except core.SimulationError as e:
                 print(f"| {g} | {method} | {sampling} | stopped: {str(e)[:60]} | | |")
                 continue

@@ -7,6 +7,7 @@ particles; frames are read back with ``plyfile``.
 from __future__ import annotations
 
 import io
+import re
 import signal
 import time
 from pathlib import Path
@@ -660,7 +661,8 @@ def test_a_long_set_up_says_what_it_does(scene_dict, write_scene, tmp_path, caps
     assert lines[0] == (f"weir: setting up {SMALL_SCENE_PARTICLES} fluid particles, about "
                         f"{manifest(out)['estimate']['memory_bytes'] / 1e6:.2g} MB of memory")
     assert lines[1] == "weir: obstacle 1/1 (shape 'box'): boundary particles"
-    assert lines[2].startswith("weir: baking ")
+    assert re.fullmatch(r"weir: fitting \d+ boundary masses to the obstacles' surfaces", lines[2])
+    assert lines[3].startswith("weir: baking ")
     assert manifest(out)["estimate"]["particles"] == SMALL_SCENE_PARTICLES
     assert 1e4 < manifest(out)["estimate"]["memory_bytes"] < 1e7
 

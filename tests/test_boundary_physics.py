@@ -13,7 +13,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from weir import assemble, bake, solids
+from weir import assemble, bake, refit, solids
 from weir.boundary import sample_surface
 from weir.core import KERNELS, Solver, SolverParams, kernel, lattice_mass
 from weir.ply import read_ply
@@ -105,10 +105,23 @@ def layer_factor(kind="cubic"):
     return 2 * math.pi * np.trapz(w * r, r) * sheet_mass(kind) / 1000.0
 
 
-def rest_on_plane(method, plane, g, seconds=1.0, **kw):
+def ideal_sheet(z, lo=0.0, hi=0.5):
+    """The plane at height z as weir.refit takes its surface: a square
+    quadrature at d / 4 with each point's area."""
+    pts, normals, area = square_plane(0.25 * D, z, lo, hi)
+    return pts, normals, np.full(len(pts), area)
+
+
+def rest_on_plane(method, plane, g, seconds=1.0, refitted=False, **kw):
+    """A block resting on ``plane`` for ``seconds``: its largest speed after
+    the first step and at the end, and its bottom layer's height over the
+    plane in units of d; ``refitted``: with the masses of weir.refit, as a
+    scene's obstacles get them."""
     z0 = 0.1
     fluid = block(20, 20, 8, (R, R, z0 + D))
     sim = Solver(params(gravity=(0, 0, -g), method=method, **kw), fluid, boundary=plane)
+    if refitted:
+        sim.set_boundary_mass(refit.refit(sim, ideal_sheet(z0)))
     first = sim.step().max_speed
     for _ in range(int(round(seconds / 0.001)) - 1):
         last = sim.step()
@@ -123,14 +136,17 @@ RESTING = [("nie", "square"), ("nie", "even"), ("nie", "random"), ("ihmsen", "sq
 @pytest.mark.slow
 @pytest.mark.parametrize("method,sampling", RESTING)
 def test_a_block_rests_on_a_sampled_plane(method, sampling):
-    """Measured: first step 0.02-0.08 m/s, after 1 s 0.06-0.11 m/s (a tank
-    without solids: 0.08, the free surface settling), the bottom layer
-    0.95-1.0 of the rest spacing above the plane (gravity compresses it).
-    The baseline's unweighted masses follow an irregular sampling's density
-    (test_baseline_masses_follow_the_sampling): the even sampling kicks the
-    block at 0.5 m/s, a random one blows it up (340 m/s in the first step)."""
-    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81)
-    assert first < 0.1
+    """Measured: first step 0.01-0.03 m/s (the paper's masses on the even
+    and random samplings, unrefitted: 0.04 and 0.07), after 1 s 0.07-0.09
+    m/s (a tank without solids: 0.08, the free surface settling), the bottom
+    layer 0.97-0.99 of the rest spacing above the plane (gravity compresses
+    it). The baseline's unweighted masses follow an irregular sampling's
+    density (test_baseline_masses_follow_the_sampling): the even sampling
+    kicks the block at 0.5 m/s, a random one blows it up (340 m/s in the
+    first step)."""
+    refitted = method == "nie" and sampling in ("even", "random")
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81, refitted=refitted)
+    assert first < (0.05 if refitted else 0.1)
     assert last < 0.12
     assert 0.9 < gap < 1.02
 
@@ -139,20 +155,59 @@ def test_a_block_rests_on_a_sampled_plane(method, sampling):
 @pytest.mark.parametrize("method,sampling", RESTING)
 def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
     """g = 0: what moves is the sampling's own kick. Measured: on a square
-    sampling nothing for the paper's method (the walls and the sheet read
-    as the rest lattice), the baseline 0.001 m/s and a gap of 1.005 d;
-    on the even sampling 0.02-0.04 and 0.007; on a random one 0.08 and 0.02
-    (the first layers' densities vary by 0.05 %, which PCISPH's stiffness
-    turns into pressures of 700 Pa), and the block drifts up to 0.2 d away."""
-    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0)
+    sampling nothing for the paper's masses (the walls and the sheet read as
+    the rest lattice), the baseline 0.001 m/s and a gap of 1.005 d. The
+    product's samplings get the refitted masses of weir.refit: even 0.012
+    m/s in the first step, 0.002 after 1 s, a gap of 1.036 d; random 0.033,
+    0.005 and 1.044 (the paper's masses alone: 0.04 and 0.075 m/s, gaps of
+    1.10 and 1.17 d: the first layer's density varies by 1.2 and 2.4
+    kg/m^3, 0.3 and 0.5 with the refit, bench/boundary_noise.py)."""
+    refitted = method == "nie" and sampling in ("even", "random")
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0, refitted=refitted)
     if sampling == "square" and method == "nie":  # measured: below 1e-4 m/s, the gap d
         assert first < 1e-3 and last < 1e-3
         assert 0.995 < gap < 1.005
-    if sampling == "square":
-        assert first < 0.05 and last < 0.02
-        assert 0.95 < gap < 1.07
-    assert first < 0.1
-    assert last < 0.03
+    # issue 13's limits
+    assert first < 0.05 and last < 0.02
+    assert 0.95 < gap < (1.07 if method == "ihmsen" else 1.05)
+
+
+def test_refitted_masses_read_the_ideal_sheet():
+    """weir.refit against the missing layer of the rest lattice, one spacing
+    over the middle of a sampled plane (it reads m S(d)): the
+    paper's masses on a random sampling read 0.7 kg/m^3 low on average there and
+    spread by 2.2 kg/m^3; refitted, measured: within 0.02 on average and a
+    spread of 0.21. A thin sheet's twin samples carry one layer between them."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    x = np.c_[rng.uniform(0.15, 0.35, (2000, 2)), np.full(2000, 0.1 + D)]
+    g = np.arange(-2, 3) * D
+    gx, gy = np.meshgrid(g, g)
+    exact = lattice_mass(R, 1000.0) * kernel(np.sqrt(gx * gx + gy * gy + D * D), H)[0].sum()
+    plane = PLANES["random"](0.1)
+    sim = Solver(params(gravity=(0, 0, 0)), block(2, 2, 2, (0.2, 0.2, 0.3)), boundary=plane)
+    masses = refit.refit(sim, ideal_sheet(0.1))
+    pos = sim.boundary_pos.T.astype(np.float64)
+    tree = cKDTree(pos)
+
+    def reading(m):
+        near = tree.query_ball_point(x, H)
+        rows = np.repeat(np.arange(len(x)), [len(p) for p in near])
+        cols = np.concatenate(near)
+        w = kernel(np.linalg.norm(x[rows] - pos[cols], axis=1), H)[0]
+        return np.bincount(rows, w * m[cols], minlength=len(x))
+
+    paper, fitted = reading(sim.boundary_mass.astype(np.float64)), reading(masses)
+    assert abs(fitted.mean() - exact) < 0.05 and fitted.std() < 0.3
+    assert paper.std() > 4 * fitted.std()
+    # a sheet with fluid on either side: its samples twice, facing either way
+    pts, normals, area = ideal_sheet(0.1)
+    twin = refit.sheet_masses((np.r_[pts, pts], np.r_[normals, -normals], np.r_[area, area]),
+                              sim.params, sim.sheet_mass)
+    middle = np.all((pts[:, :2] > 0.1) & (pts[:, :2] < 0.4), axis=1)
+    one = (twin[:len(pts)] + twin[len(pts):])[middle] / area[middle]
+    assert np.allclose(one, sim.sheet_mass, rtol=1e-3)
 
 
 def bake_scene(tmp_path, text, method, seconds, sampling=None, overrides=None):

@@ -202,7 +202,14 @@ def _solver(scene: Scene, solids: Solids, positions, velocities, ids=None):
     boundary = solids.boundary() if scene.obstacles else None
     surface = solids.surface() if scene.obstacles else None
     try:
-        return core.Solver(solver_params(scene), positions, velocities, ids=ids,
-                           boundary=boundary, surface=surface)
+        solver = core.Solver(solver_params(scene), positions, velocities, ids=ids,
+                             boundary=boundary, surface=surface)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
+    if boundary is not None and solver.params.method == "nie":
+        from .refit import refit  # the paper's masses on an irregular sampling (docs/method.md)
+        if solids.say is not None:
+            solids.say(f"weir: fitting {len(boundary[0]):,} boundary masses to the obstacles' "
+                       "surfaces")
+        solver.set_boundary_mass(refit(solver, solids.sheet()))
+    return solver

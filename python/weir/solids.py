@@ -20,6 +20,10 @@ own spacing, then prepared for the core:
 - An open mesh (not watertight: a cup, a plane) is a sheet with fluid on
   either side: its samples stay on it, twice, facing either way
   (``_two_sided``), and those within r of its open border are left out.
+- For the paper's method the masses eqs. (5)-(6) give the samples are then
+  fitted to what the obstacles' ideal surface would read (``weir.refit``,
+  on the fine quadrature of ``Solids.sheet``), so that an irregular
+  sampling holds fluid as still as a regular one.
 - An obstacle left with no samples, or whose samples leave a point of its
   surface farther than 0.75 fluid spacings from all of them (too coarse a
   "vertices" sampling, a thin plate sampled at its corners), or that keeps
@@ -58,6 +62,10 @@ COVERAGE_POINTS = 24.0
 #: Spacing of the surface points that measure a fluid particle's distance to
 #: a solid when carving, in particle radii.
 CARVE_SPACING = 0.5
+#: Longest triangle edge of the fine sheet (``Solids.sheet``), in particle
+#: radii, and the most centroids it may have in all (then its edges grow).
+SHEET_EDGE = 1.0
+SHEET_POINTS = 3_000_000
 
 
 class SolidError(WeirError):
@@ -166,7 +174,7 @@ class Solids:
         obstacle = self.scene.obstacles[index]
         s = self.scene.boundary_spacing(obstacle)
         raw, normals = sample_obstacle(obstacle, self.dir, s)
-        points, normals = self._on_reachable_faces(index, raw, normals)
+        points, normals, _ = self._on_reachable_faces(index, raw, normals)
         if len(points) == 0:
             raise SolidError(f"{self.name(index)} has no boundary particles inside the "
                              "container: it lies outside the container or against its walls, "
@@ -181,11 +189,40 @@ class Solids:
         area = s * s
         if obstacle.sampling == "vertices":  # the mesh sets the density, not the spacing
             area = self.meshes[index].area / len(raw)
+        return self._placed(index, points, normals, np.full(len(points), area), check=True)
+
+    def _placed(self, index: int, points: np.ndarray, normals: np.ndarray, area: np.ndarray,
+                check: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reachable samples of obstacle ``index`` (with their areas) where the
+        core takes them: r inside a solid (``_inward``, the areas scaled by
+        its stretch; ``check``: ``_check_kept``), or on a sheet, twice
+        (``_two_sided``)."""
         if not self.meshes[index].is_watertight:
-            return _two_sided(*self._off_open_edges(index, points, normals), area)
-        points, keep, stretch = self._inward(index, points, normals)
-        self._check_kept(index, int(keep.sum()), len(keep))
-        return points[keep], normals[keep], area * stretch[keep] ** 2
+            keep = self._off_open_edges(index, points)
+            return _two_sided(points[keep], normals[keep], area[keep])
+        moved, keep, stretch = self._inward(index, points, normals)
+        if check:
+            self._check_kept(index, int(keep.sum()), len(keep))
+        return moved[keep], normals[keep], area[keep] * stretch[keep] ** 2
+
+    def sheet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The obstacles' surfaces as the fine quadrature that ``weir.refit``
+        fits the boundary masses to: each triangle cut into equal ones with
+        edges of at most SHEET_EDGE r (``_subdivided``; coarser if that
+        would pass SHEET_POINTS in all), their centroids, face normals and
+        areas, those within a cube of half that edge merged (``_merged``),
+        prepared as the samples are (reachable faces; r inside a solid, both
+        sides of a sheet)."""
+        total = sum(float(m.area) for m in self.meshes)
+        edge = max(SHEET_EDGE * self.r, np.sqrt(2.5 * total / SHEET_POINTS))
+        parts = []
+        for i, mesh in enumerate(self.meshes):
+            centroids, normals, area = _merged(*_subdivided(mesh, edge), 0.5 * edge)
+            points, normals, keep = self._on_reachable_faces(i, centroids, normals)
+            parts.append(self._placed(i, points, normals, area[keep]))
+        if not parts:
+            return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
+        return tuple(np.concatenate(a) for a in zip(*parts))
 
     def _check_kept(self, index: int, kept: int, total: int) -> None:
         """Refuses a solid whose samples ``_inward`` mostly leaves out: one
@@ -201,13 +238,14 @@ class Solids:
                          f"{2.0 * d:.3g} m across or more) or lower particle_radius")
 
     def _on_reachable_faces(self, index: int, points: np.ndarray,
-                            normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                            normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The samples that fluid can reach (``_reachable``), and those of the
         others that lie on the edge of a reachable face, with its normal: the
-        samples along the foot of a solid standing on the floor."""
+        samples along the foot of a solid standing on the floor; and which
+        of the given ones they are."""
         keep = self._reachable(points, normals)
         if keep.all() or not keep.any():
-            return points[keep], normals[keep]
+            return points[keep], normals[keep], keep
         mesh = self.meshes[index]
         faces = self._reachable(mesh.triangles_center, mesh.face_normals)
         rest = np.flatnonzero(~keep)
@@ -217,7 +255,7 @@ class Solids:
         normals[rest[edge]] = n[edge]
         keep[rest[edge]] = True
         keep &= np.all((points >= self.lo - self.tol) & (points <= self.hi + self.tol), axis=1)
-        return points[keep], normals[keep]
+        return points[keep], normals[keep], keep
 
     def _reachable(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Samples inside the container and not facing a wall across less than 2r."""
@@ -227,9 +265,8 @@ class Solids:
             (self.hi - points < gap) & (normals > 0.5))
         return inside & ~np.any(against, axis=1)
 
-    def _off_open_edges(self, index: int, points: np.ndarray,
-                        normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The samples of an open mesh farther than r from its open edges
+    def _off_open_edges(self, index: int, points: np.ndarray) -> np.ndarray:
+        """Which samples of an open mesh lie farther than r from its open edges
         (the rim of a cup, the border of a sheet), as a solid's samples lie
         farther than r from its convex edges (``_inward``): the rim's samples
         have the fewest neighbours, so Nie et al. eq. (6) makes them the
@@ -241,14 +278,13 @@ class Solids:
         mesh = self.meshes[index]
         rim = mesh.edges[group_rows(mesh.edges_sorted, require_count=1)]
         if len(rim) == 0:
-            return points, normals
+            return np.ones(len(points), dtype=bool)
         a, b = mesh.vertices[rim[:, 0]], mesh.vertices[rim[:, 1]]
         steps = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / (0.25 * self.r)), 1).astype(int)
         t = np.concatenate([np.arange(k + 1) / k for k in steps])
         line = np.repeat(a, steps + 1, axis=0) + t[:, None] * np.repeat(b - a, steps + 1, axis=0)
         gap, _ = cKDTree(line).query(points, distance_upper_bound=self.r)
-        keep = gap >= self.r * (1.0 - 1e-3)
-        return points[keep], normals[keep]
+        return gap >= self.r * (1.0 - 1e-3)
 
     def _inward(self, index: int, points: np.ndarray,
                 normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,14 +412,61 @@ class Solids:
 
 
 def _two_sided(points: np.ndarray, normals: np.ndarray,
-               area: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               area: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An open mesh's samples as a sheet with fluid on both sides: left on the
     surface, each twice, once facing either way with half the area. Eq. (5)
     counts the twins, so the masses of eq. (6) halve and the sheet's density
     is one layer's; the baseline's direct forcing finds the twin that faces
     a particle, from either side."""
     both = np.concatenate([points, points])
-    return both, np.concatenate([normals, -normals]), np.full(len(both), 0.5 * area)
+    return both, np.concatenate([normals, -normals]), np.concatenate([0.5 * area, 0.5 * area])
+
+
+def _subdivided(mesh: Any, edge: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each triangle of ``mesh`` cut into n^2 equal triangles, n the smallest
+    that makes their edges at most ``edge``: their centroids, the face's unit
+    normal and their area (the face's over n^2)."""
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    twice = np.linalg.norm(cross, axis=1)
+    tri, cross, twice = tri[twice > 0], cross[twice > 0], twice[twice > 0]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    cuts = np.maximum(np.ceil(longest / edge), 1).astype(np.int64)
+    points, normals, area = [], [], []
+    for n in np.unique(cuts):
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        up = i + j <= n - 1
+        down = i + j <= n - 2
+        u = np.concatenate([(3 * i[up] + 1), (3 * i[down] + 2)]) / (3.0 * n)
+        v = np.concatenate([(3 * j[up] + 1), (3 * j[down] + 2)]) / (3.0 * n)
+        t = tri[cuts == n]
+        p = (t[:, None, 0] + u[None, :, None] * (t[:, None, 1] - t[:, None, 0])
+             + v[None, :, None] * (t[:, None, 2] - t[:, None, 0]))
+        points.append(p.reshape(-1, 3))
+        unit = cross[cuts == n] / twice[cuts == n, None]
+        normals.append(np.repeat(unit, len(u), axis=0))
+        area.append(np.repeat(0.5 * twice[cuts == n] / n**2, len(u)))
+    return np.concatenate(points), np.concatenate(normals), np.concatenate(area)
+
+
+def _merged(points: np.ndarray, normals: np.ndarray, area: np.ndarray,
+            cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points of each cube of side ``cell`` whose normals point about the
+    same way (3 n rounded) as one: their area-weighted centroid and normal,
+    and their total area. A mesh's small triangles then cost no more than
+    large ones, while the faces at an edge, and the two faces of a thin
+    part, stay apart."""
+    c = np.floor(points / cell).astype(np.int64)
+    c -= c.min(axis=0)
+    span = c.max(axis=0) + 1
+    way = np.rint(3.0 * normals).astype(np.int64) + 3  # about 20 degrees a bin
+    key = ((c[:, 0] * span[1] + c[:, 1]) * span[2] + c[:, 2]) * 343 + way @ [1, 7, 49]
+    _, group = np.unique(key, return_inverse=True)
+    total = np.bincount(group, area)
+    centre = np.stack([np.bincount(group, area * points[:, k]) for k in range(3)], axis=1)
+    normal = np.stack([np.bincount(group, area * normals[:, k]) for k in range(3)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    return centre / total[:, None], normal, total
 
 
 def pseudo_normals(mesh: Any) -> np.ndarray:
