@@ -169,7 +169,7 @@ def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
         assert 0.995 < gap < 1.005
     # issue 13's limits
     assert first < 0.05 and last < 0.02
-    assert 0.95 < gap < (1.07 if method == "ihmsen" else 1.05)
+    assert 0.95 < gap < 1.05
 
 
 def test_refitted_masses_read_the_ideal_sheet():
