@@ -456,6 +456,8 @@ def _merged(points: np.ndarray, normals: np.ndarray, area: np.ndarray,
     and their total area. A mesh's small triangles then cost no more than
     large ones, while the faces at an edge, and the two faces of a thin
     part, stay apart."""
+    if len(points) == 0:
+        return points, normals, area
     c = np.floor(points / cell).astype(np.int64)
     c -= c.min(axis=0)
     span = c.max(axis=0) + 1
