@@ -23,24 +23,20 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "python"))
 sys.path.insert(0, str(ROOT / "tests"))
 from weir import refit  # noqa: E402
-from weir.core import Solver, kernel  # noqa: E402
+from weir.core import Solver  # noqa: E402
 import test_boundary_physics as tb  # noqa: E402
 
 Z0 = 0.1  # the plane's height
 
 
-def weights(points: np.ndarray, x: np.ndarray) -> sp.csr_matrix:
-    """W(x_i - p_k) as a sparse (len(x), len(points)) matrix."""
-    pairs = cKDTree(x).sparse_distance_matrix(cKDTree(points), tb.H, output_type="ndarray")
-    return sp.csr_matrix((kernel(pairs["v"], tb.H)[0], (pairs["i"], pairs["j"])),
-                         shape=(len(x), len(points)))
+def weights(points: np.ndarray, x: np.ndarray):
+    """W(x_i - p_k) as a sparse (len(x), len(points)) matrix (weir.refit's)."""
+    return refit._weights(points, x, tb.H, "cubic")
 
 
 def main() -> None:

@@ -48,7 +48,7 @@ def blocks(kw):
             try:
                 first, last, gap = tb.rest_on_plane(
                     method, tb.PLANES[sampling](0.1), g, **kw,
-                    refitted=method == "nie" and sampling in ("even", "random"))
+                    refitted=tb.gets_refit(method, sampling))
             except core.SimulationError as e:
                 print(f"| {g} | {method} | {sampling} | stopped: {str(e)[:60]} | | |")
                 continue

@@ -133,6 +133,13 @@ def rest_on_plane(method, plane, g, seconds=1.0, refitted=False, **kw):
 RESTING = [("nie", "square"), ("nie", "even"), ("nie", "random"), ("ihmsen", "square")]
 
 
+def gets_refit(method, sampling):
+    """Whether a block on this sampling gets weir.refit's masses, as a scene's
+    obstacles would: the paper's method on the product's samplings (the
+    square one is the tests' own, exact for eqs. (5)-(6))."""
+    return method == "nie" and sampling in ("even", "random")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method,sampling", RESTING)
 def test_a_block_rests_on_a_sampled_plane(method, sampling):
@@ -144,9 +151,9 @@ def test_a_block_rests_on_a_sampled_plane(method, sampling):
     density (test_baseline_masses_follow_the_sampling): the even sampling
     kicks the block at 0.5 m/s, a random one blows it up (340 m/s in the
     first step)."""
-    refitted = method == "nie" and sampling in ("even", "random")
-    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81, refitted=refitted)
-    assert first < (0.05 if refitted else 0.1)
+    fitted = gets_refit(method, sampling)
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 9.81, refitted=fitted)
+    assert first < (0.05 if fitted else 0.1)
     assert last < 0.12
     assert 0.9 < gap < 1.02
 
@@ -160,10 +167,10 @@ def test_a_block_without_gravity_stays_on_a_sampled_plane(method, sampling):
     product's samplings get the refitted masses of weir.refit: even 0.012
     m/s in the first step, 0.002 after 1 s, a gap of 1.036 d; random 0.033,
     0.005 and 1.044 (the paper's masses alone: 0.04 and 0.075 m/s, gaps of
-    1.10 and 1.17 d: the first layer's density varies by 1.2 and 2.4
-    kg/m^3, 0.3 and 0.5 with the refit, bench/boundary_noise.py)."""
-    refitted = method == "nie" and sampling in ("even", "random")
-    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0, refitted=refitted)
+    1.10 and 1.17 d: the first layer's density varies by 1.18 and 2.16
+    kg/m^3, 0.22 and 0.21 with the refit, bench/boundary_noise.py)."""
+    first, last, gap = rest_on_plane(method, PLANES[sampling](0.1), 0.0,
+                                     refitted=gets_refit(method, sampling))
     if sampling == "square" and method == "nie":  # measured: below 1e-4 m/s, the gap d
         assert first < 1e-3 and last < 1e-3
         assert 0.995 < gap < 1.005
@@ -178,8 +185,6 @@ def test_refitted_masses_read_the_ideal_sheet():
     paper's masses on a random sampling read 0.7 kg/m^3 low on average there and
     spread by 2.2 kg/m^3; refitted, measured: within 0.02 on average and a
     spread of 0.21. A thin sheet's twin samples carry one layer between them."""
-    from scipy.spatial import cKDTree
-
     rng = np.random.default_rng(3)
     x = np.c_[rng.uniform(0.15, 0.35, (2000, 2)), np.full(2000, 0.1 + D)]
     g = np.arange(-2, 3) * D

@@ -11,8 +11,8 @@ where fluid can be:
 
 - the ideal sheet is the surface as a fine quadrature (``Solids.sheet``: its
   triangles cut into equal ones with edges of at most r, their centroids set
-  r inside as the samples are, with their areas), weighted as eqs. (5)-(6) weight the samples
-  but by area: m_q = mu A0 a_q / rho_a(q), with rho_a(q) = sum_q' a_q' W(y_q
+  r inside as the samples are, with their areas), weighted as eqs. (5)-(6)
+  weight the samples but by area: m_q = mu A0 a_q / rho_a(q), with rho_a(q) = sum_q' a_q' W(y_q
   - y_q') over the sheet and its mirror images across the container faces
   within h (boundary_nie.c), A0 the integral of W over a plane through its
   centre and mu the sheet mass of boundary.c; halved on a container face.
@@ -89,10 +89,11 @@ def _on_faces(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float):
 
 
 def sheet_masses(sheet: tuple[np.ndarray, np.ndarray, np.ndarray], params,
-                 sheet_mass: float) -> np.ndarray:
+                 sheet_mass: float, tree=None) -> np.ndarray:
     """The masses m_q of the fine quadrature ``sheet`` = (points, normals,
     area): eqs. (5)-(6) by area, with the container's mirror images (module
-    docstring); ``sheet_mass`` is mu, kg/m^2."""
+    docstring); ``sheet_mass`` is mu, kg/m^2; ``tree``: a cKDTree of the
+    points, if the caller has one."""
     from scipy.spatial import cKDTree
 
     from .core import kernel
@@ -100,7 +101,7 @@ def sheet_masses(sheet: tuple[np.ndarray, np.ndarray, np.ndarray], params,
     y, area = sheet[0], sheet[2]
     h, kind, r = params.support_radius, params.kernel, params.particle_radius
     lo, hi = np.asarray(params.box_min), np.asarray(params.box_max)
-    tree = cKDTree(y)
+    tree = cKDTree(y) if tree is None else tree
     rho = _sums(tree, area, y, h, kind)  # the point itself included: a_q W(0)
     on_lo, on_hi = _on_faces(y, lo, hi, r)
     near_lo, near_hi = y - lo < h, (hi - y < h) & ~(y - lo < h)
@@ -156,7 +157,8 @@ def refit(solver, sheet: tuple[np.ndarray, np.ndarray, np.ndarray],
     x = (pos[k] + n * (d * rng.uniform(NEAR, FAR, len(k)))[:, None]
          + (radius * np.cos(angle))[:, None] * side + (radius * np.sin(angle))[:, None] * other)
     x = x[np.all((x >= lo) & (x <= hi), axis=1)]
-    target = _sums(cKDTree(sheet[0]), sheet_masses(sheet, prm, solver.sheet_mass), x, h, kind)
+    tree = cKDTree(sheet[0])
+    target = _sums(tree, sheet_masses(sheet, prm, solver.sheet_mass, tree), x, h, kind)
     scale = float(prior.mean())
     a = _weights(pos, x, h, kind) * scale
     lam = RIDGE * float(np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).mean()))
