@@ -97,6 +97,7 @@ class Solids:
         self.tol = bound_tolerance(self.lo, self.hi)
         self._meshes: list | None = None
         self._inside: Inside | None = None
+        self._nearest: dict[int, _ClosestPoints] = {}
         #: Fluid particles the last ``carve`` left out.
         self.carved = 0
 
@@ -114,6 +115,15 @@ class Solids:
             self._inside = Inside(self.meshes, faces=[
                 self._reachable(m.triangles_center, m.face_normals) for m in self.meshes])
         return self._inside
+
+    def _closest(self, index: int) -> "_ClosestPoints":
+        """Closest points on obstacle ``index``'s reachable faces (built once:
+        the samples and the sheet both ask)."""
+        if index not in self._nearest:
+            mesh = self.meshes[index]
+            self._nearest[index] = _ClosestPoints(
+                mesh, self.r, self._reachable(mesh.triangles_center, mesh.face_normals))
+        return self._nearest[index]
 
     def name(self, index: int) -> str:
         """How messages name obstacle ``index`` (0-based)."""
@@ -246,10 +256,8 @@ class Solids:
         keep = self._reachable(points, normals)
         if keep.all() or not keep.any():
             return points[keep], normals[keep], keep
-        mesh = self.meshes[index]
-        faces = self._reachable(mesh.triangles_center, mesh.face_normals)
         rest = np.flatnonzero(~keep)
-        c, n = _ClosestPoints(mesh, self.r, faces)(points[rest])
+        c, n = self._closest(index)(points[rest])
         edge = np.linalg.norm(c - points[rest], axis=1) < 1e-3 * self.r
         normals = normals.copy()
         normals[rest[edge]] = n[edge]
@@ -310,9 +318,7 @@ class Solids:
 
         depth = self._depths(points, normals)
         moved = points - depth[:, None] * normals
-        mesh = self.meshes[index]
-        c, n = _ClosestPoints(mesh, self.r, self._reachable(mesh.triangles_center,
-                                                             mesh.face_normals))(moved)
+        c, n = self._closest(index)(moved)
         away = moved - c
         gap = np.linalg.norm(away, axis=1)
         inside = np.einsum("ij,ij->i", away, n) <= 0
