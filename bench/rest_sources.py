@@ -31,7 +31,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.linalg import lsqr
 from scipy.spatial import cKDTree
 
@@ -59,18 +58,14 @@ def rings(fluid: np.ndarray, origin_z: float):
 
 def lattice_fit(sim: core.Solver, fluid: np.ndarray, kind: str) -> np.ndarray:
     """Boundary masses that make the plane read, at the bottom layer's sites,
-    what the missing lattice layer at Z0 inside the container reads."""
-    W = lambda r: core.kernel(np.ravel(r), 2 * D, kind)[0]  # noqa: E731
+    what the missing lattice layer at Z0 inside the container reads: damped
+    least squares on weir.refit's sums and weights, a ridge of 0.01, no clip."""
     probes = fluid[fluid[:, 2] < Z0 + 1.5 * D]
     sites = probes - [0.0, 0.0, D]
-    tree = cKDTree(sites)
-    mass = core.lattice_mass(R, 1000.0, kind)
-    target = np.array([mass * W(np.linalg.norm(sites[tree.query_ball_point(q, 2 * D)]
-                                                          - q, axis=1)).sum() for q in probes])
-    bp, bm = np.asarray(sim.boundary_pos, np.float64), np.asarray(sim.boundary_mass, np.float64)
-    bp = bp.T if bp.shape[0] == 3 else bp
-    pairs = cKDTree(probes).sparse_distance_matrix(cKDTree(bp), 2 * D, output_type="ndarray")
-    a = coo_matrix((W(pairs["v"]), (pairs["i"], pairs["j"])), (len(probes), len(bp))).tocsr()
+    target = refit._sums(cKDTree(sites), np.full(len(sites), core.lattice_mass(R, 1000.0, kind)),
+                         probes, 2 * D, kind)
+    bp, bm = np.asarray(sim.boundary_pos, np.float64).T, np.asarray(sim.boundary_mass, np.float64)
+    a = refit._weights(bp, probes, 2 * D, kind)
     damp = 0.01 * math.sqrt(a.multiply(a).sum(0).mean())
     return (bm + lsqr(a, target - a @ bm, damp=damp)[0]).astype(np.float32)
 
