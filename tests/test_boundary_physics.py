@@ -413,27 +413,26 @@ def test_boundary_particles_lie_r_inside_the_surface(tmp_path):
 def surface_run(free_surface, steps=300):
     sim = Solver(params(box_max=(12 * D, 12 * D, 0.5), free_surface=free_surface,
                         viscosity=0.05), block(12, 12, 10, (R, R, R)))
-    lowest = 0.0
+    lowest, fastest = 0.0, 0.0
     for _ in range(steps):
-        sim.step()
+        fastest = max(fastest, sim.step().max_speed)
         lowest = min(lowest, float(sim.pressure.min()))
     p = sim.positions()
     top = p[:, 2] > p[:, 2].max() - D
     nn, _ = cKDTree(p).query(p[top], k=2)
-    return lowest, nn[:, 1].mean() / D, p
+    return lowest, nn[:, 1].mean() / D, p, fastest
 
 
 def test_corrected_kernel_removes_negative_pressure_and_clumping():
-    lowest, spacing, corrected = surface_run("corrected_kernel")
-    assert lowest >= 0.0
+    lowest, spacing, corrected, fastest = surface_run("corrected_kernel")
+    assert lowest >= 0.0 and fastest < 1.0
     assert spacing > 0.7  # top layer: measured 0.76-0.82 d (bulk 0.97 d)
-    # Without it the surface pulls itself together: measured 0.48 d after
-    # 0.4 s, 0.12 d and a blow-up after 0.8 s.
-    lowest_off, spacing_off, _ = surface_run("none")
-    assert lowest_off < -1000.0
-    assert spacing_off < 0.6
+    # Without it the top layer, reading 870 kg/m^3, pulls: its pressure
+    # falls to -10 MPa in the first step, and the block blows up at 200 m/s.
+    lowest_off, _, _, fastest_off = surface_run("none", steps=1)
+    assert lowest_off < -1e6 and fastest_off > 10.0
     # The clamp is another choice, not the same one twice
-    lowest_clamp, spacing_clamp, clamped = surface_run("clamp")
+    lowest_clamp, spacing_clamp, clamped, _ = surface_run("clamp")
     assert lowest_clamp >= 0.0 and spacing_clamp > 0.7
     assert not np.array_equal(np.sort(corrected, axis=0), np.sort(clamped, axis=0))
 
