@@ -116,13 +116,11 @@ struct weir_sim {
     float wall_rho[WEIR_WALL_SAMPLES + 1];   /* m * sum W over a wall */
     float wall_grad[WEIR_WALL_SAMPLES + 1];  /* m * |sum grad W| toward a wall */
     float wall_mnn[WEIR_WALL_SAMPLES + 1];   /* m sum |g| dn^2: normal part of M */
-    float wall_mtt[WEIR_WALL_SAMPLES + 1];   /* m sum |g| dt^2: tangential part */
     double edge_step;
     /* quarter-space beyond two faces, over (distance a, distance b) */
     float edge_rho[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];
     float edge_grad[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];  /* along a */
     float edge_mnn[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* M along a, a */
-    float edge_mtt[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* along the edge */
     float edge_mab[WEIR_EDGE_SAMPLES + 1][WEIR_EDGE_SAMPLES + 1];   /* a, b */
     grid_t grid;
     nlist_t nl;                 /* fluid-fluid */
@@ -215,6 +213,13 @@ void walls_init(weir_sim *s);
 float walls_density(const weir_sim *s, float x, float y, float z);
 void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
 void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
+int walls_near(const weir_sim *s, float x, float y, float z);
+void walls_images(const weir_sim *s, const float *x, const float *y, const float *z,
+                  const float *pr, const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
+                  float hydro, int skip_axis, float skip_plane, float out[3], float normal[3]);
+void walls_solid_images(const weir_sim *s, const float *bx, int64_t bc, const uint16_t *nb,
+                        int32_t k0, int32_t k1, const float xi[3], float grad[3],
+                        float support[3]);
 /* Put particle i (positions x, velocities v, (3, n)) back inside the box if
  * a correction after the step moved it out, as integrate does. */
 void walls_keep_in(const weir_sim *s, float *x, float *v, int64_t n, int64_t i);
@@ -232,10 +237,13 @@ typedef void grad_sum_fn(const float *x, const float *y, const float *z, const f
                          const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                          const kernel_t *ker, float s[3]);
 /* grad_sum, and *pw the wall pressure: over the mirror images across the
- * plane x[axis] = plane if axis >= 0, else over the neighbours */
+ * plane x[axis] = plane if axis >= 0, else over the neighbours; img = the
+ * pressure sum of those images and i's own (walls.c's walls_images for that
+ * one face, glift = hydro rho0 g[axis]), zero if axis < 0 */
 typedef void grad_wall_sum_fn(const float *x, const float *y, const float *z, const float *pr,
                               const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
-                              const kernel_t *ker, int axis, float plane, float s[3], float *pw);
+                              const kernel_t *ker, int axis, float plane, float glift,
+                              float s[3], float *pw, float img[3]);
 /* s[0..2] = sum (v_j - v_i) W_ij, s[3..5] = sum (x_i - x_j) W_ij */
 typedef void xsph_sum_fn(const float *x, const float *y, const float *z, const float *vx,
                          const float *vy, const float *vz, const uint16_t *nb, int32_t k0,

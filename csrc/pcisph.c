@@ -150,9 +150,9 @@ static inline void boundary_support(const float *bx, int64_t bc, const uint16_t 
     }
 }
 
-/* Gravity, XSPH viscosity and the hydrostatic support of the walls
- * (walls.c) and solids from the positions and velocities at the start of
- * the step; resets pressure and pressure acceleration. The support is
+/* Gravity, XSPH viscosity and the hydrostatic support of the solids (and
+ * of their mirror images in the walls, walls.c) from the positions and
+ * velocities at the start of the step; resets pressure and pressure acceleration. The support is
  * scaled by min(1, p_i / (rho0 |g| h)) with the pressure of the previous
  * step: the extrapolation assumes fluid under hydrostatic pressure, which a
  * free or splashing particle is not. */
@@ -194,9 +194,17 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float sum[6], sup[3];
                 xsph_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first, &ker, sum);
-                walls_support(s, x[i], y[i], z[i], sup);
+                sup[0] = sup[1] = sup[2] = 0.0f;  /* the walls' own: in pressure_accel */
                 boundary_support(bx, bc, bnb, boff[i], boff[i + 1], x[i], y[i], z[i], grav,
                                  inv_rho0, &ker, sup);
+                if (boff[i + 1] > boff[i] && walls_near(s, x[i], y[i], z[i])) {
+                    const float xi[3] = {x[i], y[i], z[i]};
+                    float mir[3];
+                    walls_solid_images(s, bx, bc, bnb, boff[i], boff[i + 1], xi, NULL, mir);
+                    sup[0] += mir[0];
+                    sup[1] += mir[1];
+                    sup[2] += mir[2];
+                }
                 float f = p->pressure[i] * inv_pref;
                 f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
                 ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
@@ -347,7 +355,9 @@ static inline void nearest_face(const weir_sim *s, float x, float y, float z, in
 /* a_p,i = -m / rho0^2 sum_j (p_i + p_j) grad W(x*_i - x*_j)
  *        - (p_i + p_w) / rho0^2 sum_k m_k grad W(x*_i - x_k) + walls:
  * Nie et al. eq. (8) in the symmetric form and Nie et al. eq. (9), p_w the
- * Shepard pressure of the neighbours (see the header). */
+ * Shepard pressure of the neighbours (see the header). The walls: their
+ * tables along each face's normal, the fluid's and the solids' mirror
+ * images for the rest (walls.c). */
 static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *sums)
 {
     int64_t n = p->n;
@@ -357,6 +367,10 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
     const uint16_t *nb = s->nl.indices, *bnb = s->bnl.indices;
     const float rho0 = (float)s->prm.rest_density;
     const float c = (float)s->prm.mass / (rho0 * rho0), inv_rho02 = 1.0f / (rho0 * rho0);
+    const double gnorm = sqrt(s->prm.gravity[0] * s->prm.gravity[0]
+                              + s->prm.gravity[1] * s->prm.gravity[1]
+                              + s->prm.gravity[2] * s->prm.gravity[2]);
+    const float inv_pref = gnorm > 0.0 ? (float)(1.0 / (rho0 * gnorm * s->ker.h)) : 0.0f;
     const int64_t hc = s->nl.buf_cap, bc = s->bnl.buf_cap;
     const kernel_t ker = s->ker;
     grad_sum_fn *const grad_sum = sums->grad_sum;
@@ -390,19 +404,53 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                 walls_gradient(s, x[i], y[i], z[i], gw);
                 const int walled = gw[0] != 0.0f || gw[1] != 0.0f || gw[2] != 0.0f
                                    || boff[i + 1] > boff[i];
+                const int near = walled && walls_near(s, x[i], y[i], z[i]);
                 int axis = -1;
-                float plane = 0.0f;
+                float plane = 0.0f, img[3], hydro = pi * inv_pref;
+                hydro = hydro > 1.0f ? 1.0f : (hydro > 0.0f ? hydro : 0.0f);
                 if (walled)
                     nearest_face(s, x[i], y[i], z[i], &axis, &plane);
                 if (walled)
                     grad_wall_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, axis,
-                                  plane, sum, &pw);
+                                  plane, axis >= 0 ? hydro * rho0 * (float)s->prm.gravity[axis]
+                                                   : 0.0f,
+                                  sum, &pw, img);
                 else
                     grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, sum);
+                float extra[3] = {0.0f, 0.0f, 0.0f};
+                if (near) {
+                    const float xi[3] = {x[i], y[i], z[i]};
+                    float f = hydro, wi[3], bi[3];
+                    float wn[3], sup[3];
+                    walls_images(s, hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, f, axis,
+                                 plane, wi, wn);
+                    for (int a = 0; a < 3; a++)  /* the nearest face's images, from the sum */
+                        (a == axis ? wn : wi)[a] += img[a];
+                    walls_support(s, x[i], y[i], z[i], sup);
+                    sum[0] += wi[0];
+                    sum[1] += wi[1];
+                    sum[2] += wi[2];
+                    /* along each face's normal the harder push: the tables' wall or the images */
+                    const float cw0 = (pi + pw) * inv_rho02;
+                    for (int a = 0; a < 3; a++) {
+                        if (gw[a] == 0.0f)
+                            continue;
+                        float tables = cw0 * gw[a] + f * sup[a], images = -c * wn[a];
+                        float in = gw[a] > 0.0f ? 1.0f : -1.0f;
+                        extra[a] = in * tables > in * images ? tables : images;
+                        gw[a] = 0.0f;  /* taken */
+                    }
+                    if (boff[i + 1] > boff[i]) {
+                        walls_solid_images(s, bx, bc, bnb, boff[i], boff[i + 1], xi, bi, NULL);
+                        bsx += bi[0];
+                        bsy += bi[1];
+                        bsz += bi[2];
+                    }
+                }
                 const float cw = (pi + pw) * inv_rho02;
-                ax[i] = -c * sum[0] + cw * (gw[0] - bsx);
-                ay[i] = -c * sum[1] + cw * (gw[1] - bsy);
-                az[i] = -c * sum[2] + cw * (gw[2] - bsz);
+                ax[i] = -c * sum[0] + cw * (gw[0] - bsx) + extra[0];
+                ay[i] = -c * sum[1] + cw * (gw[1] - bsy) + extra[1];
+                az[i] = -c * sum[2] + cw * (gw[2] - bsz) + extra[2];
             }
         }
     }

@@ -103,14 +103,14 @@ AVX2 float simd_wsum(const float *x, const float *y, const float *z, const uint1
 AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z,
                                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1,
                                   int64_t i, const kernel_t *ker, int wall, int axis,
-                                  float plane, float s[3], float *pw)
+                                  float plane, float glift, float s[3], float *pw, float img[3])
 {
     const __m256 xi = _mm256_set1_ps(x[i]), yi = _mm256_set1_ps(y[i]), zi = _mm256_set1_ps(z[i]);
     const __m256 pi = _mm256_set1_ps(pr[i]), zero = _mm256_setzero_ps();
     const __m256 inv_h = _mm256_set1_ps(ker->inv_h), one = _mm256_set1_ps(1.0f);
     const float xa = axis == 0 ? x[i] : (axis == 1 ? y[i] : z[i]);
-    const __m256 gap2 = _mm256_set1_ps(2.0f * (xa - plane));
-    __m256 sx = zero, sy = zero, sz = zero, ws = zero, ps = zero;
+    const __m256 gap2 = _mm256_set1_ps(2.0f * (xa - plane)), gl = _mm256_set1_ps(glift);
+    __m256 sx = zero, sy = zero, sz = zero, ws = zero, ps = zero, ix = zero, iy = zero, iz = zero;
     for (int32_t k = k0; k < k1; k += 8) {
         lanes l = load_lanes(x, y, z, nb, k, k1, xi, yi, zi);
         __m256 dx = l.dx, dy = l.dy, dz = l.dz;
@@ -129,6 +129,14 @@ AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z
             if (axis >= 0) {  /* x_i - mirror(x_j) along the axis: 2 (x_i - plane) - d */
                 __m256 d = axis == 0 ? dx : (axis == 1 ? dy : dz), m = gap2 - d;
                 rw = _mm256_sqrt_ps(r2 - d * d + m * m);
+                __m256 qw = rw * inv_h;  /* the image's push (face_images in sums.c) */
+                __m256 on = _mm256_and_ps(_mm256_and_ps(_mm256_cmp_ps(qw, one, _CMP_LT_OQ),
+                                                        _mm256_cmp_ps(rw, zero, _CMP_GT_OQ)),
+                                          l.m);
+                __m256 fw = _mm256_and_ps((pi + pj - gl * m) * kernel_g8(rw, qw, ker), on);
+                ix += fw * (axis == 0 ? m : dx);
+                iy += fw * (axis == 1 ? m : dy);
+                iz += fw * (axis == 2 ? m : dz);
             }
             __m256 w = _mm256_and_ps(kernel_w8(rw, ker), l.m);
             ws += w;
@@ -142,6 +150,12 @@ AVX2 static inline void grad_sum8(const float *x, const float *y, const float *z
         float w0 = axis >= 0 ? kernel_w(ker, fabsf(2.0f * (xa - plane))) : ker->w0;
         float wsum = w0 + hsum(ws);
         *pw = wsum > 0.0f ? (w0 * pr[i] + hsum(ps)) / wsum : pr[i];
+        img[0] = hsum(ix);
+        img[1] = hsum(iy);
+        img[2] = hsum(iz);
+        float m0 = 2.0f * (xa - plane), r0 = fabsf(m0);  /* i's own image */
+        if (axis >= 0 && r0 > 0.0f && r0 < ker->h)
+            img[axis] += (2.0f * pr[i] - glift * m0) * kernel_grad_scale(ker, r0) * m0;
     }
 }
 
@@ -149,14 +163,15 @@ AVX2 void simd_grad_sum(const float *x, const float *y, const float *z, const fl
                         const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                         const kernel_t *ker, float s[3])
 {
-    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 0, -1, 0.0f, s, NULL);
+    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 0, -1, 0.0f, 0.0f, s, NULL, NULL);
 }
 
 AVX2 void simd_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
                              const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
-                             const kernel_t *ker, int axis, float plane, float s[3], float *pw)
+                             const kernel_t *ker, int axis, float plane, float glift,
+                             float s[3], float *pw, float img[3])
 {
-    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 1, axis, plane, s, pw);
+    grad_sum8(x, y, z, pr, nb, k0, k1, i, ker, 1, axis, plane, glift, s, pw, img);
 }
 
 /* s[0..2] = sum of (v_j - v_i) W_ij (XSPH), s[3..5] = sum of (x_i - x_j) W_ij
@@ -219,9 +234,10 @@ void simd_xsph_sum(const float *x, const float *y, const float *z, const float *
 
 void simd_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
                         const uint16_t *nb, int32_t k0, int32_t k1, int64_t i, const kernel_t *ker,
-                        int axis, float plane, float s[3], float *pw)
+                        int axis, float plane, float glift, float s[3], float *pw, float img[3])
 {
     s[0] = s[1] = s[2] = 0.0f;
+    img[0] = img[1] = img[2] = 0.0f;
     *pw = pr[i];
 }
 

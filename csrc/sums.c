@@ -15,7 +15,8 @@
  *                  next to i, the Shepard part of eq. (27) of Adami, Hu,
  *                  Adams, "A generalized wall boundary condition for smoothed
  *                  particle hydrodynamics", Journal of Computational Physics
- *                  231(21), 2012, pp. 7057-7075
+ *                  231(21), 2012, pp. 7057-7075; and the pressure sum of
+ *                  the fluid's mirror images across that face (walls.c)
  *   xsph_sum       sum_j (v_j - v_i) W_ij, the XSPH velocity average of
  *                  Monaghan, "On the problem of penetration in particle
  *                  methods", Journal of Computational Physics 82(1), 1989,
@@ -91,13 +92,41 @@ static float wall_pressure(const float *x, const float *y, const float *z, const
     return ws > 0.0f ? ps / ws : pr[i];
 }
 
-/* scalar_grad_sum, then *pw by wall_pressure */
+/* The pressure sum of the images of i and of its neighbours across the
+ * plane x[axis] = plane: sum_j' (p_i + p_j - glift m_j) g(r) x_ij', m_j =
+ * x_i + x_j - 2 plane along the axis (walls.c's walls_images for one face). */
+static void face_images(const float *x, const float *y, const float *z, const float *pr,
+                        const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
+                        const kernel_t *ker, int axis, float plane, float glift, float img[3])
+{
+    const float *c[3] = {x, y, z};
+    const float xi[3] = {x[i], y[i], z[i]};
+    img[0] = img[1] = img[2] = 0.0f;
+    if (axis < 0)
+        return;
+    for (int32_t k = k0 - 1; k < k1; k++) {
+        const int64_t j = k < k0 ? i : nb[k];  /* i's own image first */
+        float d[3] = {xi[0] - c[0][j], xi[1] - c[1][j], xi[2] - c[2][j]};
+        d[axis] = xi[axis] + c[axis][j] - 2.0f * plane;
+        float r = sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        if (!(r > 0.0f) || r >= ker->h)
+            continue;
+        float f = (pr[i] + pr[j] - glift * d[axis]) * kernel_grad_scale(ker, r);
+        img[0] += f * d[0];
+        img[1] += f * d[1];
+        img[2] += f * d[2];
+    }
+}
+
+/* scalar_grad_sum, then *pw by wall_pressure and img by face_images */
 void scalar_grad_wall_sum(const float *x, const float *y, const float *z, const float *pr,
                           const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
-                          const kernel_t *ker, int axis, float plane, float s[3], float *pw)
+                          const kernel_t *ker, int axis, float plane, float glift, float s[3],
+                          float *pw, float img[3])
 {
     scalar_grad_sum(x, y, z, pr, nb, k0, k1, i, ker, s);
     *pw = wall_pressure(x, y, z, pr, nb, k0, k1, i, ker, axis, plane);
+    face_images(x, y, z, pr, nb, k0, k1, i, ker, axis, plane, glift, img);
 }
 
 void scalar_xsph_sum(const float *x, const float *y, const float *z, const float *vx,

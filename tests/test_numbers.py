@@ -2,19 +2,22 @@
 
 - delta, PCISPH's pressure coefficient (pcisph.c), against the prototype
   neighbourhood built and summed in numpy (docs/method.md has the formula);
-- the container's wall-weight tables (walls.c) against direct sums over a
-  half-space (and, at an edge, two half-spaces) of lattice particles;
+- the container's walls (walls.c): the wall-weight tables against direct
+  sums over a half-space (and, at an edge, two half-spaces) of lattice
+  particles, the pressure force of the fluid's mirror images against a
+  direct sum, and the rest lattice flush with the walls reading rho0;
 - each of simd.c's AVX2 neighbour sums against its scalar twin in sums.c,
   and both against float64 numpy, on random neighbourhoods with neighbours at
   0.9999 h, h and 1.0001 h.
 
-The wall tables and the sums are internal to the core; rather than widen the
+The walls' functions and the sums are internal to the core; rather than widen the
 public C API, the ``internals`` fixture compiles the core's sources once more
 into a tests-only cffi extension that declares them, with build.py's flags.
 """
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import re
 from pathlib import Path
 
@@ -34,6 +37,9 @@ kernel_t kernel_make(double h, int32_t type);
 float walls_density(const weir_sim *s, float x, float y, float z);
 void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
 void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
+void walls_images(const weir_sim *s, const float *x, const float *y, const float *z,
+                  const float *pr, const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
+                  float hydro, int skip_axis, float skip_plane, float out[3], float normal[3]);
 """
 
 
@@ -215,7 +221,7 @@ def test_delta_has_the_scale_of_the_paper_setting():
 R_WALL = 0.02                      # particle radius of the wall tests [m]
 D_WALL, H_WALL = 2 * R_WALL, 4 * R_WALL
 RHO0 = 1000.0
-GRAVITY = (3.0, 0.0, -9.81)        # a lateral part, to read the tangential tensor
+GRAVITY = (3.0, 0.0, -9.81)        # a lateral part: the tables' support has none
 
 
 def wall_mass(kind):
@@ -244,18 +250,18 @@ def wall_sim(internals, request):
 
 
 def half_space_sums(z, kind):
-    """Density, normal gradient and the tensor parts M_nn, M_tt that the wall
-    beyond a face adds to a particle z in front of it: m sum over the lattice
-    samples (spacing d, first layer r behind the face) on the lattice lines
-    through the particle (the rest lattice continued into the wall)."""
+    """Density, normal gradient and the tensor's normal part M_nn that the
+    wall beyond a face adds to a particle z in front of it: m sum over the
+    lattice samples (spacing d, first layer r behind the face) on the
+    lattice lines through the particle (the rest lattice continued into the
+    wall)."""
     i = np.arange(-3, 4)
     a, b, k = np.meshgrid(i, i, np.arange(3), indexing="ij")
     dx, dy, dz = a * D_WALL, b * D_WALL, z + R_WALL + k * D_WALL
     dist = np.sqrt(dx * dx + dy * dy + dz * dz)
     w, g = kernel_w(dist, H_WALL, kind), -kernel_g(dist, H_WALL, kind)
     m = wall_mass(kind)
-    return (m * w.sum(), m * (g * dz).sum(), m * (g * dz * dz).sum(),
-            m * (g * 0.5 * (dx * dx + dy * dy)).sum())
+    return m * w.sum(), m * (g * dz).sum(), m * (g * dz * dz).sum()
 
 
 DISTANCES = [0.0, 0.3, 1.0, 1.7, 2.0, 2.5, 3.2, 3.99]   # in particle radii
@@ -265,10 +271,12 @@ def test_wall_tables_equal_half_space_sums(internals, wall_sim):
     """walls.c's tables, read by a particle at distance z from the floor
     (every other face farther than h), against the sums over the lattice
     beyond the floor. The tolerances hold the tables' interpolation and
-    float32; a first layer 0.01 r off moves rho_w at z = r by 3 kg/m^3."""
+    float32; a first layer 0.01 r off moves rho_w at z = r by 3 kg/m^3.
+    The tables' support acts along the normal only: the images give the
+    rest (test_the_walls_push_as_the_fluids_mirror_images)."""
     ffi, lib = internals
     wall_sim, kind = wall_sim
-    got = {"rho": [], "grad": [], "mnn": [], "mtt": []}
+    got = {"rho": [], "grad": [], "mnn": []}
     want = {key: [] for key in got}
     for z in DISTANCES:
         zr = z * R_WALL
@@ -278,12 +286,12 @@ def test_wall_tables_equal_half_space_sums(internals, wall_sim):
         lib.walls_support(wall_sim, 0.5, 0.5, zr, a)
         assert g[0] == 0.0 and g[1] == 0.0   # one face: along its normal only
         got["grad"].append(g[2])
-        # a = -(1/rho0) M g, M = M_nn n n^T + M_tt (I - n n^T), n = e_z
+        # a = -(1/rho0) M_nn n n^T g, n = e_z
+        assert a[0] == 0.0 and a[1] == 0.0
         got["mnn"].append(-RHO0 * a[2] / GRAVITY[2])
-        got["mtt"].append(-RHO0 * a[0] / GRAVITY[0])
         for key, value in zip(want, half_space_sums(zr, kind)):
             want[key].append(value)
-    for key, atol in (("rho", 0.1), ("grad", 2e-4), ("mnn", 5e-4), ("mtt", 5e-4)):
+    for key, atol in (("rho", 0.1), ("grad", 2e-4), ("mnn", 5e-4)):
         g, w = np.array(got[key]), np.array(want[key])
         scale = 1.0 if key == "rho" else np.abs(w).max()
         assert np.abs(g - w).max() <= atol * scale, (key, g, w)
@@ -346,6 +354,122 @@ def test_wall_tables_at_an_edge_count_the_quarter_space_once(internals, wall_sim
         assert gz_q > 2 * tol
 
 
+def test_the_rest_lattice_flush_with_the_walls_reads_rest_density():
+    """A box filled with the rest lattice, its first layers r from every face:
+    every particle reads the lattice's rho0 to float32, beside a face, along
+    an edge and in a corner, less the samples beyond three faces at once
+    (the octant the tables leave out, under 0.2 % of rho0), and stays
+    still, for both kernels."""
+    n = 8
+    g = R_WALL + D_WALL * np.arange(n)
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    k = np.arange(-3, n + 3)
+    lattice = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+    octant = np.all((lattice < 0) | (lattice >= n), axis=1)   # beyond three faces
+    for kind in KERNELS:
+        params = SolverParams(particle_radius=R_WALL, time_step=0.001, box_min=(0, 0, 0),
+                              box_max=(n * D_WALL,) * 3, gravity=(0, 0, 0), kernel=kind)
+        sim = Solver(params, pos)
+        sim.step()
+        full, left = np.zeros(len(pos)), np.zeros(len(pos))
+        for i, x in enumerate(sim.positions()):   # the solver's order, as its density
+            r = np.linalg.norm(R_WALL + D_WALL * lattice - x, axis=1)
+            w = wall_mass(kind) * kernel_w(r, H_WALL, kind)
+            full[i], left[i] = w.sum(), w[octant].sum()
+        assert np.abs(full - RHO0).max() < 0.01, kind   # the lattice's own rho0
+        assert left.max() > 0.5 and left.max() < 0.002 * RHO0, kind
+        assert np.abs(sim.density - (full - left)).max() < 0.01, kind
+        assert sim.step().max_speed < 1e-4, kind
+
+
+def image_sets(xi):
+    """Every choice, per axis, of no plane or one within H_WALL of xi (the
+    unit box), other than none at all."""
+    planes = [[p for p, gap in ((0.0, xi[a]), (1.0, 1.0 - xi[a])) if gap < H_WALL]
+              for a in range(3)]
+    return [pick for pick in itertools.product(*[[None] + planes[a] for a in range(3)])
+            if pick != (None, None, None)]
+
+
+def mirrored(points, pick):
+    image = np.asarray(points, np.float64).copy()
+    for a, plane in enumerate(pick):
+        if plane is not None:
+            image[:, a] = 2.0 * plane - image[:, a]
+    return image
+
+
+def near_points(xi, count, seed):
+    """xi and random points within H_WALL of it, inside the unit box."""
+    rng = np.random.default_rng(seed)
+    pts = np.vstack([xi, np.clip(xi + rng.uniform(-H_WALL, H_WALL, (count, 3)),
+                                 0.01 * R_WALL, 1.0 - 0.01 * R_WALL)])
+    return pts[np.linalg.norm(pts - xi, axis=1) < H_WALL]
+
+
+def as_rows(ffi, pts):
+    rows = [np.ascontiguousarray(pts[:, k], dtype=np.float32) for k in range(3)]
+    return rows, [ffi.cast("const float *", ffi.from_buffer(a)) for a in rows]
+
+
+PLACES = [(0.5, 0.5, 0.6 * R_WALL), (0.5, 1.5 * R_WALL, 2.5 * R_WALL),
+          (3.1 * R_WALL, 0.9 * R_WALL, 1.2 * R_WALL), (0.5, 0.5, 0.5)]
+
+
+@pytest.mark.parametrize("place", PLACES)
+@pytest.mark.parametrize("hydro", [0.0, 0.7])
+def test_the_walls_push_as_the_fluids_mirror_images(internals, wall_sim, place, hydro):
+    """walls_images against numpy: beside a face, an edge and a corner (and
+    away from every face: nothing), the pressure sum sum_j' (p_i + p_j +
+    hydro rho0 g.((x_j' - x_j) + (x_i' - x_i)) / 2) g(r) x_ij' over the
+    images x_j' of i and of its neighbours across every face within h and
+    every pair and triple of such faces of different axes; the normal parts
+    of single-face images apart (pcisph.c weighs them against the tables)."""
+    ffi, lib = internals
+    wall_sim, kind = wall_sim
+    xi = np.array(place)
+    pts = near_points(xi, 60, 5)
+    pr = np.random.default_rng(5).uniform(0.0, 3000.0, len(pts)).astype(np.float32)
+    keep, rows = as_rows(ffi, pts)
+    nb = np.arange(1, len(pts), dtype=np.uint16)
+    out, normal = ffi.new("float[3]"), ffi.new("float[3]")
+    lib.walls_images(wall_sim, *rows, ffi.cast("const float *", ffi.from_buffer(pr)),
+                     ffi.cast("const uint16_t *", ffi.from_buffer(nb)), 0, len(nb), 0, hydro,
+                     -1, 0.0, out, normal)
+    # the floor's own images left out, as pcisph.c does when grad_wall_sum took them
+    out_s, normal_s = ffi.new("float[3]"), ffi.new("float[3]")
+    lib.walls_images(wall_sim, *rows, ffi.cast("const float *", ffi.from_buffer(pr)),
+                     ffi.cast("const uint16_t *", ffi.from_buffer(nb)), 0, len(nb), 0, hydro,
+                     2, 0.0, out_s, normal_s)
+    want, want_normal, floor = np.zeros(3), np.zeros(3), np.zeros(3)
+    for pick in image_sets(xi):
+        image = mirrored(pts, pick)
+        rise = (image - pts) @ np.array(GRAVITY)
+        lift = hydro * RHO0 * 0.5 * (rise + rise[0])
+        d = xi - image
+        r = np.linalg.norm(d, axis=1)
+        ok = (r > 0) & (r < H_WALL)
+        f = ((pr[0] + pr[ok] + lift[ok]) * kernel_g(r[ok], H_WALL, kind)) @ d[ok]
+        faces = [a for a in range(3) if pick[a] is not None]
+        if pick == (None, None, 0.0):
+            floor = f.copy()
+        if len(faces) == 1:
+            want_normal[faces[0]] += f[faces[0]]
+            f[faces[0]] = 0.0
+        want += f
+    got, got_normal = np.array([out[0], out[1], out[2]]), np.array(list(normal))
+    if not image_sets(xi):
+        assert np.all(got == 0.0) and np.all(got_normal == 0.0)
+        return
+    scale = max(np.abs(want).max(), np.abs(want_normal).max())
+    assert scale > 0 and np.abs(want_normal).max() > 0
+    assert np.allclose(got, want, rtol=2e-4, atol=1e-6 * scale)
+    assert np.allclose(got_normal, want_normal, rtol=2e-4, atol=1e-6 * scale)
+    got_s = np.array(list(out_s)) + np.array(list(normal_s))
+    assert np.allclose(got_s, want + want_normal - floor, rtol=2e-4, atol=1e-6 * scale)
+    assert (np.abs(floor).max() > 0) == (xi[2] < H_WALL)
+
+
 # --- SIMD against scalar, per function ------------------------------------------
 
 H = np.float32(0.05)
@@ -403,6 +527,15 @@ def numpy_sums(rows, nb, i, k0, k1, axis, plane, kind):
         wm, w0 = w, kernel_w(0.0, h, kind)
     ws = w0 + wm.sum()
     pw = (w0 * pr[i] + (wm * pr[j]).sum()) / ws if ws > 0 else pr[i]
+    img = np.zeros(3)   # the pressure sum of the images across that face, i's own included
+    if axis >= 0:
+        mi = np.zeros((1, 3))
+        mi[0, axis] = 2 * (xi[axis] - plane)
+        dm_all, p_all = np.vstack([mi, dm]), np.concatenate([[pr[i]], pr[j]])
+        rm = np.linalg.norm(dm_all, axis=1)
+        live = (rm > 0) & (rm < h)
+        fm = (pr[i] + p_all - GLIFT * dm_all[:, axis]) * kernel_g(rm, h, kind)
+        img = (fm[live, None] * dm_all[live]).sum(axis=0)
     v = np.stack([vx[j] - vx[i], vy[j] - vy[i], vz[j] - vz[i]], axis=1)
     xsph = np.concatenate([(v * w[:, None]).sum(axis=0), (d * w[:, None]).sum(axis=0)])
     # What a float32 sum can be held to: the sum of the largest each term
@@ -412,10 +545,13 @@ def numpy_sums(rows, nb, i, k0, k1, axis, plane, kind):
     scale = dict(wsum=w_max * (1 + len(j)), grad=np.abs(pr[i] + pr[j]).sum() * g_max(h, kind),
                  pw=np.abs(pr).max(),
                  xsph=w_max * np.concatenate([np.abs(v).sum(axis=0), np.full(3, h * len(j))]))
-    return dict(wsum=wsum, grad=grad, pw=pw, xsph=xsph), scale
+    scale["img"] = (np.abs(pr[i] + pr[j]).sum() + 2 * abs(pr[i])
+                    + abs(GLIFT) * h * (len(j) + 1)) * g_max(h, kind)
+    return dict(wsum=wsum, grad=grad, pw=pw, xsph=xsph, img=img), scale
 
 
 SUMS = ("wsum", "grad_sum", "grad_wall_sum", "xsph_sum")
+GLIFT = 0.7 * 1000.0 * -9.81      # hydro rho0 g[axis] of the images' hydrostatic rise
 
 
 def call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, kind, table=None):
@@ -426,14 +562,15 @@ def call_sums(ffi, lib, prefix, rows, nb, i, k0, k1, axis, plane, kind, table=No
     ker = ffi.new("kernel_t *", lib.kernel_make(float(H), KERNELS.index(kind)))
     fn = {name: getattr(table, name) if table is not None else getattr(lib, f"{prefix}_{name}")
           for name in SUMS}
-    s3, s3w, s6 = ffi.new("float[3]"), ffi.new("float[3]"), ffi.new("float[6]")
+    s3, s3w, s6, img = ffi.new("float[3]"), ffi.new("float[3]"), ffi.new("float[6]"), \
+        ffi.new("float[3]")
     pw = ffi.new("float *")
     wsum = fn["wsum"](x, y, z, nbp, k0, k1, i, ker, ker.w0)
     fn["grad_sum"](x, y, z, pr, nbp, k0, k1, i, ker, s3)
-    fn["grad_wall_sum"](x, y, z, pr, nbp, k0, k1, i, ker, axis, plane, s3w, pw)
+    fn["grad_wall_sum"](x, y, z, pr, nbp, k0, k1, i, ker, axis, plane, GLIFT, s3w, pw, img)
     fn["xsph_sum"](x, y, z, vx, vy, vz, nbp, k0, k1, i, ker, s6)
     return dict(wsum=wsum, grad=np.array(list(s3)), grad_wall=np.array(list(s3w)), pw=pw[0],
-                xsph=np.array(list(s6)))
+                xsph=np.array(list(s6)), img=np.array(list(img)))
 
 
 def cases(seed):
@@ -457,6 +594,7 @@ def check_close(got, ref, scale):
     for key in ("grad", "grad_wall"):
         assert np.abs(got[key] - ref["grad"]).max() <= 2e-6 * scale["grad"]
     assert abs(got["pw"] - ref["pw"]) <= 5e-5 * scale["pw"]
+    assert np.abs(got["img"] - ref["img"]).max() <= 2e-6 * scale["img"]
     assert np.all(np.abs(got["xsph"] - ref["xsph"]) <= 2e-6 * scale["xsph"])
 
 
@@ -464,10 +602,13 @@ def check_close(got, ref, scale):
 def test_scalar_sums_equal_numpy(internals, kind):
     """sums.c's loops, the reference of the SIMD path, against float64."""
     ffi, lib = internals
+    pushed = 0
     for rows, nb, i, k0, k1, axis, plane in cases(11):
         want, scale = numpy_sums(rows, nb, i, k0, k1, axis, plane, kind)
         got = call_sums(ffi, lib, "scalar", rows, nb, i, k0, k1, axis, plane, kind)
         check_close(got, want, scale)
+        pushed += np.abs(want["img"]).max() > 1e-3 * scale["img"]
+    assert pushed > 50   # the images' sum was tested where it is not small
 
 
 @pytest.mark.parametrize("kind", KERNELS)

@@ -61,6 +61,37 @@ def test_column_comes_to_rest(column):
     assert abs(sim.vel[2][middle].mean()) < 0.01
 
 
+@pytest.mark.parametrize("kind", ["cubic", "wendland"])
+def test_fluid_beside_the_walls_is_held_as_fluid_amid_fluid(kind):
+    """A block flush with the four walls and the floor, settled (its
+    velocities zeroed after each of 500 steps), then stepped from rest: the
+    acceleration a = v / dt beside a wall, on an edge and in a corner, the
+    top layer's included, and in the middle, and the largest speed 0.1 s
+    after release. With the walls as tables alone (one pressure, the
+    hydrostatic part for a linear field) the particles beside a wall sank
+    at up to 1.2 m/s^2 (Wendland 1.0), those in the middle at 0.6 (0.5),
+    and the block moved at 0.06-0.07 m/s after 0.1 s. Measured with the
+    mirror images: 0.070 beside and 0.107 in the middle (Wendland 0.073 and
+    0.081), 0.0056 m/s after 0.1 s for both."""
+    nx, nz = 20, 8
+    params = SolverParams(particle_radius=R, time_step=0.001, box_min=(0, 0, 0),
+                          box_max=(nx * D, nx * D, 0.6), kernel=kind)
+    sim = Solver(params, lattice(nx, nx, nz))
+    for _ in range(500):
+        sim.step()
+        sim.vel[:] = 0.0
+    sim.step()
+    a = sim.velocities() / params.time_step
+    x = sim.positions()
+    beside = np.min(np.minimum(x[:, :2], nx * D - x[:, :2]), axis=1) < D
+    assert beside.sum() == 4 * (nx - 1) * nz
+    speed = np.linalg.norm(a, axis=1)
+    assert speed[beside].max() < 0.15 and speed[~beside].max() < 0.15
+    for _ in range(99):
+        last = sim.step()
+    assert last.max_speed < 0.01
+
+
 def params_weight(sim):
     return sim.params.particle_mass * G
 
