@@ -63,6 +63,12 @@ def test_the_period_of_a_sampled_damped_cosine():
     signal = 0.2 + 0.01 * np.exp(-0.3 * t) * np.cos(2 * math.pi * t / 0.87)
     assert measure.oscillation_period(t, signal) == pytest.approx(0.87, rel=5e-3)
     assert math.isnan(measure.oscillation_period(t, t))  # no oscillation
+    # Noise about the mean crosses it several times near each zero: the
+    # plain mean of crossing intervals read 0.47 s on a 0.84 s wave this way.
+    noisy = signal + 0.002 * np.random.default_rng(3).standard_normal(len(t))
+    naive = np.flatnonzero(np.diff(np.sign(noisy - noisy.mean())) != 0)
+    assert len(naive) > 8   # more crossings than the 6 of three periods: the test can tell
+    assert measure.oscillation_period(t, noisy) == pytest.approx(0.87, rel=0.02)
 
 
 def test_lamb_period_has_the_deep_and_shallow_limits():

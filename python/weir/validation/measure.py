@@ -84,15 +84,25 @@ def worst_relative_error(simulated_t: np.ndarray, simulated: np.ndarray, referen
     return float(np.max(np.abs(s - reference[inside]) / np.abs(reference[inside])))
 
 
-def oscillation_period(t: np.ndarray, signal: np.ndarray) -> float:
+def oscillation_period(t: np.ndarray, signal: np.ndarray, band: float = 0.25) -> float:
     """Period of an oscillating signal, s: twice the mean time between its
     crossings of its mean value (linearly interpolated); NaN with fewer than
-    two crossings."""
+    two crossings. A crossing counts once the signal has gone from beyond
+    band times its largest excursion on one side to beyond it on the other
+    (the last crossing between them), so that noise about the mean does not
+    add crossings."""
     t, s = np.asarray(t, dtype=np.float64), np.asarray(signal, dtype=np.float64)
     s = s - s.mean()
-    change = np.flatnonzero(np.sign(s[:-1]) * np.sign(s[1:]) < 0)
-    if len(change) < 2:
+    theta = band * np.abs(s).max()
+    side = np.where(s > theta, 1, np.where(s < -theta, -1, 0))
+    outside = np.flatnonzero(side)
+    crossings = []
+    for k0, k1 in zip(outside[:-1], outside[1:]):  # frames, not particles
+        if side[k0] == side[k1]:
+            continue
+        between = np.flatnonzero(np.sign(s[k0:k1]) * np.sign(s[k0 + 1:k1 + 1]) < 0) + k0
+        j = between[-1]
+        crossings.append(t[j] + (t[j + 1] - t[j]) * s[j] / (s[j] - s[j + 1]))
+    if len(crossings) < 2:
         return float("nan")
-    a, b = s[change], s[change + 1]
-    crossings = t[change] + (t[change + 1] - t[change]) * a / (a - b)
     return float(2.0 * np.mean(np.diff(crossings)))
