@@ -408,22 +408,21 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                 int axis = -1;
                 float plane = 0.0f, img[3], hydro = pi * inv_pref;
                 hydro = hydro > 1.0f ? 1.0f : (hydro > 0.0f ? hydro : 0.0f);
-                if (walled)
+                if (walled) {
                     nearest_face(s, x[i], y[i], z[i], &axis, &plane);
-                if (walled)
                     grad_wall_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, axis,
                                   plane, axis >= 0 ? hydro * rho0 * (float)s->prm.gravity[axis]
                                                    : 0.0f,
                                   sum, &pw, img);
-                else
+                } else {
                     grad_sum(hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, &ker, sum);
+                }
                 float extra[3] = {0.0f, 0.0f, 0.0f};
                 if (near) {
                     const float xi[3] = {x[i], y[i], z[i]};
-                    float f = hydro, wi[3], bi[3];
-                    float wn[3], sup[3];
-                    walls_images(s, hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, f, axis,
-                                 plane, wi, wn);
+                    float wi[3], wn[3], bi[3], sup[3];
+                    walls_images(s, hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, hydro,
+                                 axis, plane, wi, wn);
                     for (int a = 0; a < 3; a++)  /* the nearest face's images, from the sum */
                         (a == axis ? wn : wi)[a] += img[a];
                     walls_support(s, x[i], y[i], z[i], sup);
@@ -435,7 +434,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                     for (int a = 0; a < 3; a++) {
                         if (gw[a] == 0.0f)
                             continue;
-                        float tables = cw0 * gw[a] + f * sup[a], images = -c * wn[a];
+                        float tables = cw0 * gw[a] + hydro * sup[a], images = -c * wn[a];
                         float in = gw[a] > 0.0f ? 1.0f : -1.0f;
                         extra[a] = in * tables > in * images ? tables : images;
                         gw[a] = 0.0f;  /* taken */
