@@ -112,6 +112,7 @@ struct weir_sim {
     int threads;
     int simd;                   /* the solve's neighbour sums by simd.c (AVX2) */
     double delta;               /* PCISPH pressure coefficient */
+    float box_lo[3], box_hi[3]; /* the container, as the walls' float tests take it */
     double wall_step;           /* table spacing in distance */
     float wall_rho[WEIR_WALL_SAMPLES + 1];   /* m * sum W over a wall */
     float wall_grad[WEIR_WALL_SAMPLES + 1];  /* m * |sum grad W| toward a wall */
@@ -213,7 +214,16 @@ void walls_init(weir_sim *s);
 float walls_density(const weir_sim *s, float x, float y, float z);
 void walls_gradient(const weir_sim *s, float x, float y, float z, float g[3]);
 void walls_support(const weir_sim *s, float x, float y, float z, float a[3]);
-int walls_near(const weir_sim *s, float x, float y, float z);
+/* The number of container faces within h of (x, y, z): 0 for most particles,
+ * which the walls' tables and images then skip. */
+static inline int walls_near(const weir_sim *s, float x, float y, float z)
+{
+    const float p[3] = {x, y, z}, h = s->ker.h;
+    int faces = 0;
+    for (int k = 0; k < 3; k++)
+        faces += (p[k] - s->box_lo[k] < h) + (s->box_hi[k] - p[k] < h);
+    return faces;
+}
 void walls_images(const weir_sim *s, const float *x, const float *y, const float *z,
                   const float *pr, const uint16_t *nb, int32_t k0, int32_t k1, int64_t i,
                   float hydro, int skip_axis, float skip_plane, float out[3], float normal[3]);

@@ -293,7 +293,9 @@ static density_report density_pressure(weir_sim *s, weir_particles *p, const sum
                     float dx = x[i] - bx[j], dy = y[i] - by[j], dz = z[i] - bz[j];
                     wb += bm[j] * kernel_w(&ker, sqrtf(dx * dx + dy * dy + dz * dz));
                 }
-                float rho = m * w + wb + walls_density(s, x[i], y[i], z[i]);
+                float rho = m * w + wb;
+                if (walls_near(s, x[i], y[i], z[i]))
+                    rho += walls_density(s, x[i], y[i], z[i]);
                 float err = (rho - rho0) * inv_rho0;
                 /* Nie et al. eqs. (10)-(11) */
                 float rho_bar = (corrected && rho < rho0) ? rho0 : rho;
@@ -338,16 +340,16 @@ static inline void nearest_face(const weir_sim *s, float x, float y, float z, in
     const float p[3] = {x, y, z};
     float best = s->ker.h;
     for (int k = 0; k < 3; k++) {
-        float lo = p[k] - (float)s->prm.box_min[k], hi = (float)s->prm.box_max[k] - p[k];
+        float lo = p[k] - s->box_lo[k], hi = s->box_hi[k] - p[k];
         if (lo < best) {
             best = lo;
             *axis = k;
-            *plane = (float)s->prm.box_min[k];
+            *plane = s->box_lo[k];
         }
         if (hi < best) {
             best = hi;
             *axis = k;
-            *plane = (float)s->prm.box_max[k];
+            *plane = s->box_hi[k];
         }
     }
 }
@@ -400,11 +402,13 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                     bsy += f * dy;
                     bsz += f * dz;
                 }
-                float sum[3], gw[3], pw = pi;
-                walls_gradient(s, x[i], y[i], z[i], gw);
+                float sum[3], gw[3] = {0.0f, 0.0f, 0.0f}, pw = pi;
+                const int faces = walls_near(s, x[i], y[i], z[i]);
+                if (faces)
+                    walls_gradient(s, x[i], y[i], z[i], gw);
                 const int walled = gw[0] != 0.0f || gw[1] != 0.0f || gw[2] != 0.0f
                                    || boff[i + 1] > boff[i];
-                const int near = walled && walls_near(s, x[i], y[i], z[i]);
+                const int near = walled && faces;
                 int axis = -1;
                 float plane = 0.0f, img[3], hydro = pi * inv_pref;
                 hydro = hydro > 1.0f ? 1.0f : (hydro > 0.0f ? hydro : 0.0f);
@@ -420,9 +424,10 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                 float extra[3] = {0.0f, 0.0f, 0.0f};
                 if (near) {
                     const float xi[3] = {x[i], y[i], z[i]};
-                    float wi[3], wn[3], bi[3], sup[3];
-                    walls_images(s, hx, hy, hz, hp, nb, off[i], off[i + 1], i - first, hydro,
-                                 axis, plane, wi, wn);
+                    float wi[3] = {0.0f, 0.0f, 0.0f}, wn[3] = {0.0f, 0.0f, 0.0f}, bi[3], sup[3];
+                    if (faces > 1)  /* one face: grad_wall_sum took its images */
+                        walls_images(s, hx, hy, hz, hp, nb, off[i], off[i + 1], i - first,
+                                     hydro, axis, plane, wi, wn);
                     for (int a = 0; a < 3; a++)  /* the nearest face's images, from the sum */
                         (a == axis ? wn : wi)[a] += img[a];
                     walls_support(s, x[i], y[i], z[i], sup);

@@ -85,6 +85,10 @@ static lattice_sums lattice_sum(const weir_sim *s, double za, double zb)
 void walls_init(weir_sim *s)
 {
     double h = 4.0 * s->prm.particle_radius;
+    for (int k = 0; k < 3; k++) {
+        s->box_lo[k] = (float)s->prm.box_min[k];
+        s->box_hi[k] = (float)s->prm.box_max[k];
+    }
     s->wall_step = h / WEIR_WALL_SAMPLES;
     for (int t = 0; t <= WEIR_WALL_SAMPLES; t++) {
         lattice_sums w = lattice_sum(s, t * s->wall_step, -1.0);
@@ -136,8 +140,8 @@ static inline float lookup2(const weir_sim *s, const float (*table)[WEIR_EDGE_SA
 static inline void face_distances(const weir_sim *s, const float x[3], float dist[3][2])
 {
     for (int k = 0; k < 3; k++) {
-        dist[k][0] = x[k] - (float)s->prm.box_min[k];
-        dist[k][1] = (float)s->prm.box_max[k] - x[k];
+        dist[k][0] = x[k] - s->box_lo[k];
+        dist[k][1] = s->box_hi[k] - x[k];
     }
 }
 
@@ -210,15 +214,6 @@ void walls_support(const weir_sim *s, float x, float y, float z, float a[3])
         a[k] = -inv_rho0 * mg[k];
 }
 
-int walls_near(const weir_sim *s, float x, float y, float z)
-{
-    const float p[3] = {x, y, z}, h = s->ker.h;
-    for (int k = 0; k < 3; k++)
-        if (p[k] - (float)s->prm.box_min[k] < h || (float)s->prm.box_max[k] - p[k] < h)
-            return 1;
-    return 0;
-}
-
 /* The mirrors of x across the faces within h: per axis no plane or one of
  * its near planes (two in a box narrower than 2h), not none at all. Mirror m
  * takes plane pick[m][a] - 1 of axis a (planes plane[a][]), or none when
@@ -235,7 +230,7 @@ static void mirrors(const weir_sim *s, const float xi[3], mirror_set *ms)
     const float h = s->ker.h;
     ms->n = 0;
     for (int a = 0; a < 3; a++) {
-        float lo = (float)s->prm.box_min[a], hi = (float)s->prm.box_max[a];
+        float lo = s->box_lo[a], hi = s->box_hi[a];
         ms->near[a] = 0;
         if (xi[a] - lo < h)
             ms->plane[a][ms->near[a]++] = lo;
