@@ -20,45 +20,25 @@ import subprocess
 import sys
 from pathlib import Path
 
+from benchlib import CHECKOUT_CASES
+
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
 import json, sys, time
-from pathlib import Path
 sys.path.insert(0, {bench!r})
-case, steps = {case!r}, {steps}
-from weir import bake, core
-if case.startswith("dam"):
-    from benchlib import peer_dam
-    params, pos = peer_dam(40, 25, 50, 0.65)
-    sim = core.Solver(core.SolverParams(**{{**params.__dict__, "min_iterations": 10,
-                                            "max_iterations": 10, "threads": 2}}), pos)
-else:
-    from weir.scene import load_scene
-    kw = {{"threads": 2}}
-    if case == "cbd fixed10":
-        kw.update(min_iterations=10, max_iterations=10)
-    scene = load_scene(Path({root!r}) / "presets" / "scenes" / "cbd.toml",
-                       overrides={{"simulation": kw}})
-    try:
-        from weir import assemble
-        sim = assemble.start(scene).solver
-    except ImportError:  # a checkout before weir.assemble
-        try:
-            from weir import solids
-            sim = bake._new_solver(core, scene, solids.Solids(scene))
-        except ImportError:  # a checkout before weir.solids
-            sim = bake._new_solver(core, scene)
+from benchlib import checkout_case
+sim = checkout_case({case!r}, {root!r}, 2)
 for _ in range(100):
     sim.step()
 its = 0
 t = time.perf_counter()
-for _ in range(steps):
+for _ in range({steps}):
     its += sim.step().iterations
-print(json.dumps({{"s_per_step": (time.perf_counter() - t) / steps, "iterations": its / steps}}))
+print(json.dumps({{"s_per_step": (time.perf_counter() - t) / {steps}, "iterations": its / {steps}}}))
 """
 
-CASES = ("dam 50K fixed10", "cbd fixed10", "cbd 1%")
+CASES = CHECKOUT_CASES
 
 
 def run(checkout: Path, case: str, steps: int) -> dict:

@@ -52,6 +52,36 @@ def cbd_scene(method="nie", **simulation):
                       overrides={"simulation": {"method": method, **simulation}})
 
 
+#: The cases of bench/against.py and bench/instructions.py.
+CHECKOUT_CASES = ("dam 50K fixed10", "cbd fixed10", "cbd 1%")
+
+
+def checkout_case(case, root, threads):
+    """The solver of one of ``CHECKOUT_CASES`` as the ``weir`` on sys.path
+    (any checkout's) builds it: the 50K peer dam or the CBD preview of the
+    checkout at ``root``, at 10 fixed iterations ("fixed10") or at 1 %."""
+    from weir import bake, core
+    if case.startswith("dam"):
+        params, pos = peer_dam(*PEER_DAM)
+        return core.Solver(core.SolverParams(**{**params.__dict__, "min_iterations": 10,
+                                                "max_iterations": 10, "threads": threads}), pos)
+    from weir.scene import load_scene
+    kw = {"threads": threads}
+    if case == "cbd fixed10":
+        kw.update(min_iterations=10, max_iterations=10)
+    scene = load_scene(Path(root) / "presets" / "scenes" / "cbd.toml",
+                       overrides={"simulation": kw})
+    try:
+        from weir import assemble
+        return assemble.start(scene).solver
+    except ImportError:  # a checkout before weir.assemble
+        try:
+            from weir import solids
+            return bake._new_solver(core, scene, solids.Solids(scene))
+        except ImportError:  # a checkout before weir.solids
+            return bake._new_solver(core, scene)
+
+
 def iteration_kw(mode):
     """Solver settings of an iteration mode: "fixed10" or "1%"."""
     if mode == "fixed10":
