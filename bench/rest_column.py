@@ -16,6 +16,10 @@ after 1 s.
 height instead, the column squeezed by S in z alone: whether the lattice
 gives way under a vertical load without any free surface or hydrostatics.
 
+``--settle N`` relaxes the fill by N steps of FIRE first (blocks of 500,
+``weir.validation.cases.relax``), velocities zeroed, then starts the clock:
+what a start at equilibrium would leave.
+
 ``--hollow`` moves the top layer into the hollows of the layer below (14 x 14
 particles, between the rows) at the height where that layer reads as it does
 under the lattice: whether the top layer's slide into the hollows is what
@@ -30,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 from weir import core  # noqa: E402
+from weir.validation import cases  # noqa: E402
 
 R, D, SHAPE = 0.01, 0.02, (15, 15, 20)
 
@@ -70,6 +75,8 @@ def main() -> None:
     ap.add_argument("--squeeze", type=float, default=0.0)
     ap.add_argument("--kernel", default="cubic", choices=core.KERNELS)
     ap.add_argument("--hollow", action="store_true", help="the top layer in the hollows")
+    ap.add_argument("--settle", type=int, default=0,
+                    help="steps of FIRE relaxation before the clock starts")
     args = ap.parse_args()
     pos = R + np.indices(SHAPE).reshape(3, -1).T * D
     if args.hollow:
@@ -83,6 +90,8 @@ def main() -> None:
                                box_max=box_max, gravity=gravity, viscosity=args.viscosity,
                                min_iterations=args.iterations, threads=1, kernel=args.kernel)
     sim = core.Solver(params, pos)
+    for done in range(0, args.settle, cases.TILT_BLOCK):
+        cases.relax(sim, min(cases.TILT_BLOCK, args.settle - done))
     late = Counter()
     print("| t (s) | max | p99 | median | rms horizontal | rms vertical | KE (J) | fastest |")
     print("|---|---|---|---|---|---|---|---|")

@@ -71,6 +71,21 @@ def test_the_period_of_a_sampled_damped_cosine():
     assert measure.oscillation_period(t, noisy) == pytest.approx(0.87, rel=0.02)
 
 
+def test_the_surface_slope_of_a_tilted_staircase_is_its_tilt():
+    """Columns filled to a height that steps up along x, one layer every
+    few columns (a liquid's tilted surface on the lattice): the slope is the
+    staircase's, and a particle below the surface does not count."""
+    block = lattice(50, 4, 25)
+    column = np.floor(block[:, 0] / D).astype(int)
+    layers = 15 + column // 7  # one more layer every 7 columns: slope 1/7
+    tank = block[np.floor(block[:, 2] / D).astype(int) < layers[np.arange(len(block))]]
+    x, top, slope = measure.surface_slope(tank, D)
+    assert len(x) == 50 and top[0] == pytest.approx(14.5 * D) and top[-1] == pytest.approx(21.5 * D)
+    assert slope == pytest.approx(1 / 7, rel=0.03)
+    flat = lattice(50, 4, 20)
+    assert measure.surface_slope(flat, D)[2] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_lamb_period_has_the_deep_and_shallow_limits():
     g = 9.81
     # deep water: omega^2 = g k; shallow water: omega = k sqrt(g H)
@@ -129,6 +144,10 @@ def test_the_quick_suite_reports_every_case(run_weir, tmp_path):
         assert c["passed"] == (c["value"] <= c["limit"]) or "the bake failed" in c["note"], c
         assert (out / f"{c['name']}.png").stat().st_size > 10_000
     assert data["passed"] == all(c["passed"] for c in data["cases"])
+    # The default kernel's packing rearranges, so the tank levels as a liquid
+    # (measured 0.8 % off); Wendland C2's holds 24 % of the tilt (bench/tilt.py).
+    level = next(c for c in data["cases"] if c["name"] == "level_surface")
+    assert level["passed"] and level["value"] < 0.03, level
     assert result.returncode == (0 if data["passed"] else 1), result.stderr
     report = (out / "report.md").read_text()
     for c in CASES:

@@ -305,6 +305,82 @@ mesh = "water.obj"
                   [Series("Weir", t, eta), Series("linear theory, undamped", t, ideal, "--")])
 
 
+# A liquid at rest holds no shear: under gravity tilted by a small angle its
+# surface settles perpendicular to gravity, whatever its particles' packing.
+# A packing that is stable under pressure holds part of the tilt, as a solid
+# does, and that share adds to gravity's pull in a wave (bench/tilt.py).
+
+TILT_DEGREES = 2.0
+TILT_BLOCKS, TILT_BLOCK = 8, 500  # FIRE restarted every block, as its velocities are zeroed
+
+
+def relax(sim, steps: int, alpha0: float = 0.1, delay: int = 5, shrink: float = 0.99) -> None:
+    """Take ``sim`` (a ``weir.core.Solver``) towards its equilibrium by
+    ``steps`` steps of FIRE (Bitzek et al. 2006, Phys. Rev. Lett. 97, 170201)
+    at its own time step: after each step the velocity turns towards the
+    force by alpha, and is zeroed when the power F.v goes negative. The
+    velocities are zeroed at the end."""
+    alpha, uphill = alpha0, 0
+    for _ in range(steps):
+        sim.step()
+        a, v = sim._acc_ext + sim._acc_p, sim.vel  # the step's force and velocity, same order
+        if float((a * v).sum()) > 0.0:
+            speed, force = np.linalg.norm(v), max(float(np.linalg.norm(a)), 1e-30)
+            v[:] = (1.0 - alpha) * v + (alpha * speed / force) * a
+            uphill += 1
+            if uphill > delay:
+                alpha *= shrink
+        else:
+            v[:] = 0.0
+            alpha, uphill = alpha0, 0
+    sim.vel[:] = 0.0
+
+
+def tilted_tank(r: float, degrees: float) -> str:
+    """The standing wave's tank (L x 4 d x 2H), filled flat to H, with
+    gravity tilted by ``degrees`` about y (towards +x)."""
+    d, tilt = 2 * r, math.radians(degrees)
+    return f"""# weir validate: a tank at rest under tilted gravity
+[simulation]
+particle_radius = {r}
+time_step = 0.0005
+gravity = [{G * math.sin(tilt)!r}, 0.0, {-G * math.cos(tilt)!r}]
+[container]
+min = [0.0, 0.0, 0.0]
+max = [{WAVE_L}, {4 * d}, {2 * WAVE_H}]
+[[fluid_box]]
+min = [0.0, 0.0, 0.0]
+max = [{WAVE_L}, {4 * d}, {WAVE_H}]
+"""
+
+
+def _level_surface(folder: Path, quick: bool, threads: int | None) -> Result:
+    from .. import assemble
+    from ..ply import particle_vertices, write_ply
+
+    r = 0.005  # both settings: the relaxation's steps grow with the resolution
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "scene.toml"
+    path.write_text(tilted_tank(r, TILT_DEGREES))
+    scene = load_scene(path, {"simulation": {"threads": threads}} if threads else None)
+    sim = assemble.start(scene).solver
+    for _ in range(TILT_BLOCKS):
+        relax(sim, TILT_BLOCK)
+    write_ply(folder / "relaxed.ply", particle_vertices(sim.pos, sim.vel, sim.density,
+                                                       sim.pressure, sim.ids))
+    x, top, slope = measure.surface_slope(sim.positions(), 2 * r)
+    liquid = math.tan(math.radians(TILT_DEGREES))
+    error = abs(slope / liquid - 1.0)
+    middle = x.mean()
+    return Result(error, bool(error <= 0.05),
+                  f"surface slope {slope:.4f} against tan {TILT_DEGREES:g} deg = {liquid:.4f} "
+                  f"after {TILT_BLOCKS} x {TILT_BLOCK} steps of FIRE relaxation (relaxed.ply); a share held "
+                  "is shear the particles' packing holds, as a solid's",
+                  [Series("Weir: top particle of each column", x, top, "o"),
+                   Series("liquid at rest: level across gravity", x,
+                          top[3:-3].mean() + liquid * (x - middle), "--")])
+
+
 # Leaks: a ball of water dropped on a sphere and jets on a thin plate, all
 # with "random" obstacle sampling (issue 13's cases).
 
@@ -484,6 +560,11 @@ CASES: tuple[Case, ...] = (
          "relative error of the period", "", 0.05,
          "Lamb (1932), Hydrodynamics, 6th ed., section 227: omega^2 = g k tanh(k H)",
          "time (s)", "surface at the left wall (m)", _guarded(_standing_wave), (28.0, 300.0)),
+    Case("level_surface", "A liquid holds no shear: a level surface under tilted gravity",
+         "relative error of the surface's slope", "", 0.05,
+         "exact: hydrostatics, the free surface of a liquid at rest is perpendicular to "
+         f"gravity (tilted {TILT_DEGREES:g} degrees)", "x (m)", "surface height (m)",
+         _guarded(_level_surface), (40.0, 40.0)),
     Case("leaks_nie", "No leaks, the paper's method", "particles inside or through solids",
          "particles", 0.0, "exact: none (a ball on a sphere, jets at 3 and 10 m/s on a plate; "
          "random sampling)", "bake (ball, jet 3 m/s, jet 10 m/s)", "leaked particles",
