@@ -276,3 +276,21 @@ def test_the_core_takes_the_threads_it_is_given_up_to_its_limit():
     with pytest.raises(WeirError, match=rf"threads must be 0 \(all cores\) to {MAX_THREADS}, "
                        "got 100000"):
         Solver(_params(threads=100000), np.zeros((1, 3)) + 0.1)
+
+
+def test_acceleration_is_the_step_s_velocity_change():
+    """Solver.acceleration is what the step added to the velocities (dt a,
+    symplectic Euler), in the arrays' own order: gravity alone for a drop
+    far from everything, and that plus the pressure force in a block."""
+    params = SolverParams(particle_radius=0.01, time_step=0.001, box_min=(0, 0, 0),
+                          box_max=(1, 1, 1), viscosity=0.0)
+    drop = Solver(params, [[0.5, 0.5, 0.5]])
+    drop.step()
+    np.testing.assert_array_equal(drop.acceleration[:, 0], np.float32([0.0, 0.0, -9.81]))
+    block = Solver(params, 0.3 + 0.02 * np.indices((6, 6, 6)).reshape(3, -1).T)
+    block.vel[:] = 0.05 * np.random.default_rng(1).standard_normal(block.vel.shape)
+    before = dict(zip(block.ids, block.vel.T.copy()))
+    block.step()
+    change = (block.vel - np.array([before[i] for i in block.ids]).T) / 0.001
+    np.testing.assert_allclose(block.acceleration, change, atol=2e-3)
+    assert np.abs(block.acceleration[2] + 9.81).max() > 0.1  # the pressure force is in it

@@ -450,6 +450,12 @@ class Solver:
             _ptr("int32_t *", "indices", indices, np.int32, (cap,)), cap))
         return offsets, indices[: offsets[-1]].copy()
 
+    @property
+    def acceleration(self) -> np.ndarray:
+        """(3, n) the last step's acceleration in m/s^2, external forces plus
+        pressure, in the order of ``pos`` and ``vel`` (a new array)."""
+        return self._acc_ext + self._acc_p
+
     def positions(self) -> np.ndarray:
         """Positions as an (n, 3) float32 copy."""
         return np.ascontiguousarray(self.pos.T)

@@ -323,7 +323,7 @@ def relax(sim, steps: int, alpha0: float = 0.1, delay: int = 5, shrink: float = 
     alpha, uphill = alpha0, 0
     for _ in range(steps):
         sim.step()
-        a, v = sim._acc_ext + sim._acc_p, sim.vel  # the step's force and velocity, same order
+        a, v = sim.acceleration, sim.vel
         if float((a * v).sum()) > 0.0:
             speed, force = np.linalg.norm(v), max(float(np.linalg.norm(a)), 1e-30)
             v[:] = (1.0 - alpha) * v + (alpha * speed / force) * a
