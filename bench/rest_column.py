@@ -16,9 +16,9 @@ after 1 s.
 height instead, the column squeezed by S in z alone: whether the lattice
 gives way under a vertical load without any free surface or hydrostatics.
 
-``--settle N`` relaxes the fill by N steps of FIRE first (blocks of 500,
-``weir.validation.cases.relax``), velocities zeroed, then starts the clock:
-what a start at equilibrium would leave.
+``--settle N`` relaxes the fill by N steps of FIRE first
+(``weir.validation.cases.relax``, restarted every 500 steps), velocities
+zeroed, then starts the clock: what a start at equilibrium would leave.
 
 ``--hollow`` moves the top layer into the hollows of the layer below (14 x 14
 particles, between the rows) at the height where that layer reads as it does
@@ -90,8 +90,7 @@ def main() -> None:
                                box_max=box_max, gravity=gravity, viscosity=args.viscosity,
                                min_iterations=args.iterations, threads=1, kernel=args.kernel)
     sim = core.Solver(params, pos)
-    for done in range(0, args.settle, cases.TILT_BLOCK):
-        cases.relax(sim, min(cases.TILT_BLOCK, args.settle - done))
+    cases.relax(sim, args.settle)
     late = Counter()
     print("| t (s) | max | p99 | median | rms horizontal | rms vertical | KE (J) | fastest |")
     print("|---|---|---|---|---|---|---|---|")

@@ -150,10 +150,8 @@ mesh = "water.obj"
             frames = [read_ply(folder / f"frame_{f:04d}.ply") for f in result.frames]
         amplitude = []
         for f in frames:
-            column = np.floor(f["x"] / d).astype(int)
-            top = np.full(column.max() + 1, -1.0)
-            np.maximum.at(top, column, f["z"])
-            mode = np.cos(math.pi * (np.arange(len(top)) + 0.5) * d / cases.WAVE_L)
+            x, top = measure.column_tops(f["x"], f["z"], d)
+            mode = np.cos(math.pi * x / cases.WAVE_L)
             amplitude.append((top * mode).sum() / (mode * mode).sum())
         t = np.arange(1, len(frames) + 1) / cases.WAVE_FPS
         period = measure.oscillation_period(t, np.array(amplitude))

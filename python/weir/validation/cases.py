@@ -311,17 +311,23 @@ mesh = "water.obj"
 # does, and that share adds to gravity's pull in a wave (bench/tilt.py).
 
 TILT_DEGREES = 2.0
-TILT_BLOCKS, TILT_BLOCK = 8, 500  # FIRE restarted every block, as its velocities are zeroed
+TILT_BLOCKS, TILT_BLOCK = 8, 500
+#: FIRE starts afresh (velocities zeroed) every this many steps
+RELAX_RESTART = TILT_BLOCK
 
 
 def relax(sim, steps: int, alpha0: float = 0.1, delay: int = 5, shrink: float = 0.99) -> None:
     """Take ``sim`` (a ``weir.core.Solver``) towards its equilibrium by
     ``steps`` steps of FIRE (Bitzek et al. 2006, Phys. Rev. Lett. 97, 170201)
     at its own time step: after each step the velocity turns towards the
-    force by alpha, and is zeroed when the power F.v goes negative. The
-    velocities are zeroed at the end."""
+    force by alpha, and is zeroed when the power F.v goes negative. It
+    starts afresh every RELAX_RESTART steps, and the velocities are zeroed
+    at the end."""
     alpha, uphill = alpha0, 0
-    for _ in range(steps):
+    for k in range(steps):
+        if k % RELAX_RESTART == 0:
+            sim.vel[:] = 0.0
+            alpha, uphill = alpha0, 0
         sim.step()
         a, v = sim.acceleration, sim.vel
         if float((a * v).sum()) > 0.0:
@@ -364,21 +370,20 @@ def _level_surface(folder: Path, quick: bool, threads: int | None) -> Result:
     path.write_text(tilted_tank(r, TILT_DEGREES))
     scene = load_scene(path, {"simulation": {"threads": threads}} if threads else None)
     sim = assemble.start(scene).solver
-    for _ in range(TILT_BLOCKS):
-        relax(sim, TILT_BLOCK)
+    relax(sim, TILT_BLOCKS * TILT_BLOCK)
     write_ply(folder / "relaxed.ply", particle_vertices(sim.pos, sim.vel, sim.density,
                                                        sim.pressure, sim.ids))
     x, top, slope = measure.surface_slope(sim.positions(), 2 * r)
     liquid = math.tan(math.radians(TILT_DEGREES))
     error = abs(slope / liquid - 1.0)
-    middle = x.mean()
+    kept = slice(measure.SLOPE_MARGIN, -measure.SLOPE_MARGIN)
     return Result(error, bool(error <= 0.05),
                   f"surface slope {slope:.4f} against tan {TILT_DEGREES:g} deg = {liquid:.4f} "
                   f"after {TILT_BLOCKS} x {TILT_BLOCK} steps of FIRE relaxation (relaxed.ply); a share held "
                   "is shear the particles' packing holds, as a solid's",
                   [Series("Weir: top particle of each column", x, top, "o"),
                    Series("liquid at rest: level across gravity", x,
-                          top[3:-3].mean() + liquid * (x - middle), "--")])
+                          top[kept].mean() + liquid * (x - x[kept].mean()), "--")])
 
 
 # Leaks: a ball of water dropped on a sphere and jets on a thin plate, all

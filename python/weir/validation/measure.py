@@ -108,18 +108,26 @@ def oscillation_period(t: np.ndarray, signal: np.ndarray, band: float = 0.25) ->
     return float(2.0 * np.mean(np.diff(crossings)))
 
 
-def surface_slope(positions: np.ndarray, spacing: float,
-                  margin: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
-    """The free surface along x of a tank at rest, and its slope dz/dx.
+#: Columns beside each end wall that surface_slope leaves out.
+SLOPE_MARGIN = 3
 
-    The surface of column k (x in [k d, (k + 1) d)) is its highest particle;
-    the slope is their least-squares line, leaving out ``margin`` columns at
+
+def column_tops(x: np.ndarray, z: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The free surface along x: the highest particle of each column
+    [k d, (k + 1) d). Returns the columns' centres and their heights, m."""
+    column = np.floor(np.asarray(x) / spacing).astype(int)
+    top = np.full(column.max() + 1, -np.inf)
+    np.maximum.at(top, column, z)
+    return (np.arange(len(top)) + 0.5) * spacing, top
+
+
+def surface_slope(positions: np.ndarray, spacing: float,
+                  margin: int = SLOPE_MARGIN) -> tuple[np.ndarray, np.ndarray, float]:
+    """The free surface along x of a tank at rest (``column_tops``) and its
+    slope dz/dx: their least-squares line, leaving out ``margin`` columns at
     each end wall. Returns the columns' centres (m), their surface heights
     (m) and the slope.
     """
-    column = np.floor(positions[:, 0] / spacing).astype(int)
-    top = np.full(column.max() + 1, -np.inf)
-    np.maximum.at(top, column, positions[:, 2])
-    x = (np.arange(len(top)) + 0.5) * spacing
+    x, top = column_tops(positions[:, 0], positions[:, 2], spacing)
     keep = slice(margin, len(top) - margin)
     return x, top, float(np.polyfit(x[keep], top[keep], 1)[0])
