@@ -121,8 +121,17 @@ void weir_sim_free(weir_sim *s)
     free(s->chunk_sums);
     free(s->hist);
     free(s->bstart);
+    free(s->bkey);
+    free(s->bperm);
+    free(s->btmp);
+    free(s->body_step);
+    free(s->bsrc);
+    free(s->bnum);
+    free(s->bfit);
+    free(s->body_box);
     free(s->tri_start);
     free(s->tri_cells);
+    free(s->tri_cursor);
     free(s);
 }
 
@@ -139,6 +148,16 @@ double weir_sim_sheet_mass(const weir_sim *s)
 int weir_sim_set_boundary(weir_sim *s, weir_boundary *b)
 {
     return boundary_set(s, b);
+}
+
+int weir_sim_move_bodies(weir_sim *s, const double *pose, const double *prev)
+{
+    if (s->bnd.nbody <= 0 || !pose || !prev) {
+        weir_set_error("move_bodies: the boundary has %d moving bodies, or a pose is NULL",
+                       (int)s->bnd.nbody);
+        return 1;
+    }
+    return bodies_move(s, pose, prev);
 }
 
 static int check_particles(const weir_sim *s, const weir_particles *p)

@@ -18,6 +18,7 @@
  *                      2010; the full reference is in that file)
  */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 #include <omp.h>
 
@@ -89,7 +90,49 @@ int boundary_set(weir_sim *s, weir_boundary *b)
                            (double)b->area[i]);
             return 1;
         }
-    if (grid_sort_boundary(s, &s->bnd) || surface_set(s, &s->bnd))
+    if (b->nbody < 0 || (b->nbody > 0 && (!b->body || !b->rest || !b->vel
+                                          || (b->ntri > 0 && (!b->tri_body || !b->tri_rest
+                                                              || !b->tri_normal_rest))))) {
+        weir_set_error("boundary: %d moving bodies or NULL arrays for them", (int)b->nbody);
+        return 1;
+    }
+    for (int64_t i = 0; b->nbody > 0 && i < b->n; i++)
+        if (b->body[i] < -1 || b->body[i] >= b->nbody) {
+            weir_set_error("boundary: particle %lld moves with body %d of %d", (long long)i,
+                           (int)b->body[i], (int)b->nbody);
+            return 1;
+        }
+    for (int64_t t = 0; b->nbody > 0 && t < b->ntri; t++)
+        if (b->tri_body[t] < -1 || b->tri_body[t] >= b->nbody) {
+            weir_set_error("boundary: triangle %lld moves with body %d of %d", (long long)t,
+                           (int)b->tri_body[t], (int)b->nbody);
+            return 1;
+        }
+    free(s->body_step);
+    free(s->bsrc);
+    free(s->bnum);
+    free(s->bfit);
+    free(s->body_box);
+    s->body_step = NULL;
+    s->bsrc = NULL;
+    s->bnum = s->bfit = s->body_box = NULL;
+    s->moving = 0;
+    if (b->nbody > 0) {
+        s->body_step = calloc((size_t)b->nbody * 12, sizeof(float));
+        s->bsrc = malloc(sizeof(int32_t) * (size_t)(b->n + 1));
+        s->bfit = malloc(sizeof(float) * (size_t)(b->n + 1));
+        if (s->model->moved) {
+            s->bnum = malloc(sizeof(float) * (size_t)(b->n + 1));
+            s->body_box = malloc(sizeof(float) * 12 * (size_t)(b->nbody + 1));
+        }
+        if (!s->body_step || !s->bsrc || !s->bfit
+            || (s->model->moved && (!s->bnum || !s->body_box))) {
+            weir_set_error("out of memory for %d moving bodies", (int)b->nbody);
+            return 1;
+        }
+        memset(b->vel, 0, sizeof(float) * 3 * (size_t)b->n);
+    }
+    if (grid_sort_boundary(s, &s->bnd, 0) || surface_set(s, &s->bnd))
         return 1;
     s->model->masses(s);
     return 0;
@@ -154,7 +197,7 @@ int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit
             halo_copy(&s->bnl, a, s->bnd.pos, nbd, 3, bx);
             halo_copy(&s->bnl, a, s->bnd.normal, nbd, 3, bn);
             for (int64_t i = g->act_first[a]; i < g->act_first[a + 1]; i++)
-                count += visit(s, p, arg, i, bx, bn, hc, idx + off[i], off[i + 1] - off[i]);
+                count += visit(s, p, arg, a, i, bx, bn, hc, idx + off[i], off[i + 1] - off[i]);
         }
     }
     return count;

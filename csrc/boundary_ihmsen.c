@@ -27,6 +27,7 @@
  */
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "internal.h"
 
@@ -54,9 +55,9 @@ typedef struct {
  * plane, so the nearest may be the far face's): pushed out to 2r along that
  * particle's normal, its inward normal velocity removed and its tangential
  * one scaled by 1 - friction. */
-static int correct_one(const weir_sim *s, const weir_particles *p, const void *arg, int64_t i,
-                       const float *bx, const float *bn, int64_t hc, const uint16_t *nb,
-                       int32_t m)
+static int correct_one(const weir_sim *s, const weir_particles *p, const void *arg, int64_t a,
+                       int64_t i, const float *bx, const float *bn, int64_t hc,
+                       const uint16_t *nb, int32_t m)
 {
     const forcing *f = arg;
     float *x = f->x, *v = f->v;
@@ -65,11 +66,23 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
     int32_t kb = boundary_facing(f->x0, n, i, bx, bn, hc, nb, m, 0.5f * r);
     if (kb < 0)
         return 0;
+    /* a moving solid: the start of the step as it carried it, and its velocity */
+    float x0[3] = {f->x0[i], f->x0[n + i], f->x0[2 * n + i]}, u[3] = {0.0f, 0.0f, 0.0f};
+    if (s->moving) {
+        int32_t j = halo_source(&s->bnl, a, kb), k = particle_mover(s, j);
+        if (k >= 0) {
+            float y0[3];
+            body_carry(s, k, x0, y0);
+            memcpy(x0, y0, sizeof(x0));
+            for (int c = 0; c < 3; c++)
+                u[c] = s->bnd.vel[c * s->bnd.n + j];
+        }
+    }
     float nrm[3] = {bn[kb], bn[hc + kb], bn[2 * hc + kb]};
     float dist = 0.0f, dist0 = 0.0f;
     for (int c = 0; c < 3; c++) {
         dist += (x[c * n + i] - bx[c * hc + kb]) * nrm[c];
-        dist0 += (f->x0[c * n + i] - bx[c * hc + kb]) * nrm[c];
+        dist0 += (x0[c] - bx[c * hc + kb]) * nrm[c];
     }
     if (dist >= r)
         return 0;
@@ -80,11 +93,13 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
         x[c * n + i] += push * nrm[c];
     if (!v)
         return 1;
-    float vn = v[i] * nrm[0] + v[n + i] * nrm[1] + v[2 * n + i] * nrm[2];
+    /* relative to the solid: the part into it removed, the tangential part scaled */
+    float w[3] = {v[i] - u[0], v[n + i] - u[1], v[2 * n + i] - u[2]};
+    float vn = w[0] * nrm[0] + w[1] * nrm[1] + w[2] * nrm[2];
     float vin = vn < 0.0f ? vn : 0.0f;
     for (int c = 0; c < 3; c++) {
-        float tangential = v[c * n + i] - vn * nrm[c];
-        v[c * n + i] = keep * tangential + (vn - vin) * nrm[c];
+        float tangential = w[c] - vn * nrm[c];
+        v[c * n + i] = u[c] + keep * tangential + (vn - vin) * nrm[c];
     }
     walls_keep_in(s, x, v, n, i);
     return 1;
@@ -98,4 +113,4 @@ static void ihmsen_correct(const weir_sim *s, const weir_particles *p, const flo
     boundary_each(s, p, correct_one, &f);
 }
 
-const boundary_model boundary_ihmsen = {"ihmsen", ihmsen_masses, ihmsen_correct};
+const boundary_model boundary_ihmsen = {"ihmsen", ihmsen_masses, NULL, ihmsen_correct};

@@ -125,11 +125,84 @@ static float number_density(const weir_sim *s, int64_t i)
 static void nie_masses(weir_sim *s)
 {
     const float scale = (float)(layer_factor(s) * s->prm.rest_density);
-    float *mass = s->bnd.mass;
+    float *mass = s->bnd.mass, *rest = s->bnum;
 #pragma omp parallel for num_threads(s->threads) schedule(static)
-    for (int64_t i = 0; i < s->bnd.n; i++)
+    for (int64_t i = 0; i < s->bnd.n; i++) {
         /* Nie et al. eqs. (5)-(6), times gamma */
-        mass[i] = scale * boundary_face_share(s, i) / number_density(s, i);
+        float rho_n = number_density(s, i);
+        mass[i] = scale * boundary_face_share(s, i) / rho_n;
+        if (rest)  /* in the order given (boundary_set sorted them first) */
+            rest[s->bsrc[i]] = rho_n;
+    }
 }
 
-const boundary_model boundary_nie = {"nie", nie_masses, NULL};
+/* Bounding boxes, grown by h, of the static boundary particles (group 0)
+ * and of each body (group k + 1), now (from pos) and at rest (from rest):
+ * box[12 g + 0 .. 5] now, lo then hi; [12 g + 6 .. 11] at rest. */
+static void group_boxes(const weir_sim *s, float *box)
+{
+    const weir_boundary *b = &s->bnd;
+    const int64_t n = b->n;
+    const float h = s->ker.h;
+    for (int g = 0; g <= b->nbody; g++)
+        for (int k = 0; k < 3; k++) {
+            box[12 * g + k] = box[12 * g + 6 + k] = INFINITY;
+            box[12 * g + 3 + k] = box[12 * g + 9 + k] = -INFINITY;
+        }
+    for (int64_t i = 0; i < n; i++) {
+        const int32_t o = s->bsrc[i];
+        float *g = box + 12 * (b->body[o] + 1);
+        for (int k = 0; k < 3; k++) {
+            float x = b->pos[k * n + i], r = b->rest[k * n + o];
+            g[k] = fminf(g[k], x - h);
+            g[3 + k] = fmaxf(g[3 + k], x + h);
+            g[6 + k] = fminf(g[6 + k], r - h);
+            g[9 + k] = fmaxf(g[9 + k], r + h);
+        }
+    }
+}
+
+static inline int in_box(const float *lo, const float x[3])
+{
+    return x[0] >= lo[0] && x[0] <= lo[3] && x[1] >= lo[1] && x[1] <= lo[4] && x[2] >= lo[2]
+           && x[2] <= lo[5];
+}
+
+/* Whether boundary particle i of body k may have other neighbours in eq.
+ * (5) now than at rest: within h of a container face, or of another
+ * group's box, now or at rest. Otherwise its rho_n is as at rest. */
+static int may_differ(const weir_sim *s, const float *box, int64_t i, int32_t k)
+{
+    const weir_boundary *b = &s->bnd;
+    const int64_t n = b->n;
+    const int32_t o = s->bsrc[i];
+    const float x[3] = {b->pos[i], b->pos[n + i], b->pos[2 * n + i]};
+    const float r[3] = {b->rest[o], b->rest[n + o], b->rest[2 * n + o]};
+    if (walls_near(s, x[0], x[1], x[2]) || walls_near(s, r[0], r[1], r[2]))
+        return 1;
+    for (int g = 0; g <= b->nbody; g++)
+        if (g != k + 1 && (in_box(box + 12 * g, x) || in_box(box + 12 * g + 6, r)))
+            return 1;
+    return 0;
+}
+
+/* Moving solids: each moving particle's mass as set (the caller may have
+ * fitted it, weir.refit) times rho_n at rest over rho_n now (Nie et al.
+ * eqs. (5)-(6)): 1 while nothing comes within h that was not there at
+ * rest; lighter beside the container's walls or another solid, which then
+ * stand for the same missing fluid. Only the particles that may have other
+ * neighbours than at rest (may_differ) are summed again. */
+static void nie_moved(weir_sim *s)
+{
+    const weir_boundary *b = &s->bnd;
+    float *box = s->body_box;
+    group_boxes(s, box);
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
+    for (int64_t i = 0; i < b->n; i++) {
+        const int32_t o = s->bsrc[i], k = b->body[o];
+        if (k >= 0 && may_differ(s, box, i, k))  /* the others keep their mass as set */
+            b->mass[i] = s->bfit[o] * s->bnum[o] / number_density(s, i);
+    }
+}
+
+const boundary_model boundary_nie = {"nie", nie_masses, nie_moved, NULL};

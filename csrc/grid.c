@@ -229,23 +229,33 @@ void grid_sort(weir_sim *s, weir_particles *p)
     }
 }
 
-/* Sort the boundary particles by z-order once (positions, normals and
- * areas, in place) and record each cell's range in s->bstart. */
-int grid_sort_boundary(weir_sim *s, weir_boundary *b)
+/* Sort the boundary particles by z-order (positions, normals, areas and, if
+ * masses, masses, in place), record each cell's range in s->bstart and, for
+ * moving solids, each sorted particle's place as given in s->bsrc. The
+ * scratch is kept: moving solids sort every step, from the order given, so
+ * that the order depends on where they are, not on the steps before. */
+int grid_sort_boundary(weir_sim *s, weir_boundary *b, int masses)
 {
     grid_t *g = &s->grid;
     int64_t n = b->n;
-    int32_t *key = malloc(sizeof(int32_t) * (n + 1)), *perm = malloc(sizeof(int32_t) * (n + 1));
-    float *tmp = malloc(sizeof(float) * (n + 1));
-    if (!s->bstart)
-        s->bstart = malloc(sizeof(int32_t) * (g->ncells + 1));
-    if (!key || !perm || !tmp || !s->bstart) {
-        free(key);
-        free(perm);
-        free(tmp);
-        weir_set_error("out of memory for %lld boundary particles", (long long)n);
-        return 1;
+    if (n > s->bsort_cap || !s->bstart) {
+        free(s->bkey);
+        free(s->bperm);
+        free(s->btmp);
+        s->bkey = malloc(sizeof(int32_t) * (n + 1));
+        s->bperm = malloc(sizeof(int32_t) * (n + 1));
+        s->btmp = malloc(sizeof(float) * (n + 1));
+        if (!s->bstart)
+            s->bstart = malloc(sizeof(int32_t) * (g->ncells + 1));
+        s->bsort_cap = n;
+        if (!s->bkey || !s->bperm || !s->btmp || !s->bstart) {
+            s->bsort_cap = 0;
+            weir_set_error("out of memory for %lld boundary particles", (long long)n);
+            return 1;
+        }
     }
+    int32_t *key = s->bkey, *perm = s->bperm;
+    float *tmp = s->btmp;
     cell_keys(g, b->pos, b->pos + n, b->pos + 2 * n, n, key, s->threads);
     counting_sort(g, key, n, perm, s->bstart, s->threads);
     for (int k = 0; k < 3; k++) {
@@ -253,9 +263,10 @@ int grid_sort_boundary(weir_sim *s, weir_boundary *b)
         permute_f(perm, b->normal + k * n, tmp, n, s->threads);
     }
     permute_f(perm, b->area, tmp, n, s->threads);
-    free(key);
-    free(perm);
-    free(tmp);
+    if (masses)
+        permute_f(perm, b->mass, tmp, n, s->threads);
+    if (s->bsrc)  /* moving solids: each sorted particle's place as given */
+        memcpy(s->bsrc, perm, sizeof(int32_t) * (size_t)n);
     return 0;
 }
 

@@ -169,3 +169,13 @@ void halo_index(const nlist_t *nl, int64_t a, int32_t *global)
         for (int32_t k = 0; k < nl->run_len[q]; k++)
             *global++ = nl->run_lo[q] + k;
 }
+
+int32_t halo_source(const nlist_t *nl, int64_t a, int32_t j)
+{
+    for (int32_t q = nl->run_at[a]; q < nl->run_at[a + 1]; q++) {
+        if (j < nl->run_len[q])
+            return nl->run_lo[q] + j;
+        j -= nl->run_len[q];
+    }
+    return -1;
+}

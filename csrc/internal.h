@@ -94,12 +94,13 @@ typedef struct {
 #define WEIR_FLY_SPEED 0.5      /* m/s: an isolated particle this fast is flying */
 
 /* A boundary model (boundary.c): the masses of the z-sorted boundary
- * particles, and an optional direct forcing of positions x and velocities
- * v (NULL: positions only), both (3, n), of particles that started the
- * step at x0. */
+ * particles, their update where solids moved (NULL: they stay as set), and
+ * an optional direct forcing of positions x and velocities v (NULL:
+ * positions only), both (3, n), of particles that started the step at x0. */
 typedef struct {
     const char *name;
     void (*masses)(weir_sim *s);
+    void (*moved)(weir_sim *s);
     void (*correct)(const weir_sim *s, const weir_particles *p, const float *x0, float *x,
                     float *v);
 } boundary_model;
@@ -127,6 +128,17 @@ struct weir_sim {
     nlist_t nl;                 /* fluid-fluid */
     weir_boundary bnd;          /* caller's boundary arrays, z-sorted */
     int32_t *bstart;            /* (ncells + 1) boundary particles of each rank */
+    int32_t *bkey, *bperm;      /* (bsort_cap + 1) the boundary sort's scratch, kept */
+    float *btmp;
+    int64_t bsort_cap;
+    float *body_step;           /* (nbody, 12) each body's move over the step: x1 = R x0 + t */
+    int32_t *bsrc;              /* (n) moving solids: each sorted particle's place as given */
+    float *bnum;                /* (n) as given: eq. (5) number density at rest (boundary_nie.c) */
+    float *bfit;                /* (n) as given: the masses at the first move */
+    float *body_box;            /* (nbody + 1, 12) the boundary's boxes (boundary_nie.c) */
+    int moving;                 /* 1 once a body has moved: the keep-out follows the bodies */
+    int64_t *tri_cursor;        /* (ncells + 1) scratch of the triangles' binning, kept */
+    int64_t tri_cap;            /* entries allocated in tri_cells */
     int64_t *tri_start;         /* (ncells + 1) the solids' triangles of each linear cell ... */
     int32_t *tri_cells;         /* ... in these runs (surface.c) */
     nlist_t bnl;                /* fluid-boundary */
@@ -143,9 +155,10 @@ int grid_init(weir_sim *s);
 void grid_free(grid_t *g);
 /* Sort the fluid by cell (z-order), permuting every per-particle array. */
 void grid_sort(weir_sim *s, weir_particles *p);
-/* Sort the boundary particles by z-order once (positions, normals and
- * areas, in place) and record each cell's range in s->bstart. */
-int grid_sort_boundary(weir_sim *s, weir_boundary *b);
+/* Sort the boundary particles by z-order (positions, normals, areas and, if
+ * masses, masses, in place) and record each cell's range in s->bstart and,
+ * for moving solids, each one's place as given in s->bsrc. */
+int grid_sort_boundary(weir_sim *s, weir_boundary *b, int masses);
 /* The source particles (sorted by cell, ranges in start) in the 27 cells
  * around point x: up to 27 ranges [lo[k], hi[k]); returns their number. */
 int grid_cell_ranges(const grid_t *g, const int32_t *start, const float x[3], int32_t lo[27],
@@ -167,6 +180,8 @@ int halo_plan(weir_sim *s, nlist_t *nl, const int32_t *start, int boundary);
 void halo_copy(const nlist_t *nl, int64_t a, const float *src, int64_t stride, int rows,
                float *dst);
 void halo_index(const nlist_t *nl, int64_t a, int32_t *global);
+/* The source index of place j in active brick a's halo. */
+int32_t halo_source(const nlist_t *nl, int64_t a, int32_t j);
 
 /* neighbors.c */
 int nlist_new(nlist_t *nl, int threads, int64_t cap, int64_t nbricks);
@@ -188,12 +203,12 @@ float boundary_face_share(const weir_sim *s, int64_t i);
 double boundary_sheet_mass(const weir_sim *s);
 int boundary_set(weir_sim *s, weir_boundary *b);
 /* Calls visit for every fluid particle i with boundary neighbours, brick by
- * brick, with the brick's boundary halo copied (bx, bn: positions and
- * normals, rows hc apart) and i's neighbours there (nb[0 .. m)); returns
- * the sum of what it returned. */
+ * brick (active brick a), with the brick's boundary halo copied (bx, bn:
+ * positions and normals, rows hc apart) and i's neighbours there
+ * (nb[0 .. m)); returns the sum of what it returned. */
 typedef int (*boundary_visit)(const weir_sim *s, const weir_particles *p, const void *arg,
-                              int64_t i, const float *bx, const float *bn, int64_t hc,
-                              const uint16_t *nb, int32_t m);
+                              int64_t a, int64_t i, const float *bx, const float *bn,
+                              int64_t hc, const uint16_t *nb, int32_t m);
 int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit visit,
                       const void *arg);
 /* Of fluid particle i's m boundary neighbours nb (places in the halo copies
@@ -204,6 +219,35 @@ int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit
  * boundary particles are as near. -1 if none faces it within 3r. */
 int32_t boundary_facing(const float *x0, int64_t n, int64_t i, const float *bx, const float *bn,
                         int64_t hc, const uint16_t *nb, int32_t m, float r);
+
+/* bodies.c: place the moving solids (weir_sim_move_bodies) */
+int bodies_move(weir_sim *s, const double *pose, const double *prev);
+/* Where x0 ends when body k (>= 0) carries it over the step: R x0 + t. */
+static inline void body_carry(const weir_sim *s, int32_t k, const float x0[3], float y[3])
+{
+    const float *M = s->body_step + 12 * k;
+    for (int i = 0; i < 3; i++)
+        y[i] = M[9 + i] + M[3 * i] * x0[0] + M[3 * i + 1] * x0[1] + M[3 * i + 2] * x0[2];
+}
+/* The velocity over the step of body k's point that ends at x:
+ * (x - R^T (x - t)) / dt. */
+static inline void body_velocity(const weir_sim *s, int32_t k, const float x[3], float u[3])
+{
+    const float *M = s->body_step + 12 * k, inv = (float)(1.0 / s->prm.time_step);
+    const float d[3] = {x[0] - M[9], x[1] - M[10], x[2] - M[11]};
+    for (int i = 0; i < 3; i++)
+        u[i] = (x[i] - (M[i] * d[0] + M[3 + i] * d[1] + M[6 + i] * d[2])) * inv;
+}
+/* The body of sorted boundary particle j, or -1 (static, or nothing has moved). */
+static inline int32_t particle_mover(const weir_sim *s, int64_t j)
+{
+    return s->moving ? s->bnd.body[s->bsrc[j]] : -1;
+}
+/* The moving body of triangle t, or -1 (static, or nothing has moved). */
+static inline int32_t tri_mover(const weir_sim *s, int64_t t)
+{
+    return s->moving ? s->bnd.tri_body[t] : -1;
+}
 
 /* surface.c */
 int surface_set(weir_sim *s, const weir_boundary *b);

@@ -172,48 +172,70 @@ static void bin_triangle(const weir_sim *s, const float *tri, int64_t t, int64_t
 
 int surface_set(weir_sim *s, const weir_boundary *b)
 {
-    free(s->tri_start);
-    free(s->tri_cells);
-    s->tri_start = NULL;
-    s->tri_cells = NULL;
-    if (b->ntri == 0)
+    if (b->ntri == 0) {
+        free(s->tri_start);
+        s->tri_start = NULL;
         return 0;
+    }
     if (b->ntri < 0 || b->ntri > INT32_MAX || !b->tri || !b->tri_normal || !b->tri_side) {
         weir_set_error("boundary: %lld triangles or NULL arrays", (long long)b->ntri);
         return 1;
     }
     const int64_t cells = s->grid.ncells;
-    int64_t *start = calloc((size_t)cells + 1, sizeof(int64_t));
-    if (!start) {
-        weir_set_error("out of memory for the solids' triangles");
-        return 1;
+    if (!s->tri_cursor) {
+        s->tri_cursor = malloc(sizeof(int64_t) * (size_t)(cells + 1));
+        if (!s->tri_cursor) {
+            weir_set_error("out of memory for the solids' triangles");
+            return 1;
+        }
     }
+    /* count into the cursors, then lay the runs out in tri_start */
+    int64_t *count = s->tri_cursor;
+    memset(count, 0, sizeof(int64_t) * (size_t)(cells + 1));
     for (int64_t t = 0; t < b->ntri; t++)
-        bin_triangle(s, b->tri, t, start, NULL);
+        bin_triangle(s, b->tri, t, count, NULL);
     for (int64_t c = 0; c < cells; c++)
-        start[c + 1] += start[c];
-    int32_t *entries = malloc(sizeof(int32_t) * (size_t)(start[cells] > 0 ? start[cells] : 1));
-    int64_t *cursor = malloc(sizeof(int64_t) * (size_t)(cells + 1));
-    if (!entries || !cursor) {
-        weir_set_error("out of memory for the solids' triangles (%lld cell entries)",
-                       (long long)start[cells]);
-        free(start);
-        free(entries);
-        free(cursor);
-        return 1;
+        count[c + 1] += count[c];
+    if (count[cells] > s->tri_cap || !s->tri_cells) {
+        /* grown by a quarter: a turning solid's entries vary a little from step to step */
+        int64_t cap = count[cells] + count[cells] / 4 + 64;
+        int32_t *entries = realloc(s->tri_cells, sizeof(int32_t) * (size_t)cap);
+        if (!entries) {
+            weir_set_error("out of memory for the solids' triangles (%lld cell entries)",
+                           (long long)count[cells]);
+            return 1;
+        }
+        s->tri_cells = entries;
+        s->tri_cap = cap;
     }
-    memcpy(cursor, start, sizeof(int64_t) * (size_t)(cells + 1));
+    if (!s->tri_start) {
+        s->tri_start = malloc(sizeof(int64_t) * (size_t)(cells + 1));
+        if (!s->tri_start) {
+            weir_set_error("out of memory for the solids' triangles");
+            return 1;
+        }
+    }
+    memcpy(s->tri_start, count, sizeof(int64_t) * (size_t)(cells + 1));
     for (int64_t t = 0; t < b->ntri; t++)
-        bin_triangle(s, b->tri, t, cursor, entries);
-    free(cursor);
-    s->tri_start = start;
-    s->tri_cells = entries;
+        bin_triangle(s, b->tri, t, count, s->tri_cells);
     return 0;
 }
 
+/* Where particle i's step began as triangle t's solid carried it: x0
+ * itself for a static solid. */
+static inline void start_for(const weir_sim *s, int64_t t, const float *x0, float *y)
+{
+    int32_t k = tri_mover(s, t);
+    if (k >= 0)
+        body_carry(s, k, x0, y);
+    else
+        memcpy(y, x0, 3 * sizeof(float));
+}
+
 /* The first triangle the step x0 -> x of particle i crosses, among those of
- * the cells of its ends: its index, and the fraction of the step at the
- * crossing in *at; -1 if none. */
+ * the cells of its ends (relative to each triangle's solid, which may have
+ * moved: its start carried by that solid): its index, and the fraction of
+ * the step at the crossing in *at; -1 if none. */
 static int64_t first_crossing(const weir_sim *s, const float *x0, const float *x, float *at)
 {
     const float *tri = s->bnd.tri;
@@ -223,7 +245,9 @@ static int64_t first_crossing(const weir_sim *s, const float *x0, const float *x
     for (int e = 0; e < 2 && !(e == 1 && cells[1] == cells[0]); e++)
         for (int64_t k = s->tri_start[cells[e]]; k < s->tri_start[cells[e] + 1]; k++) {
             int64_t t = s->tri_cells[k];
-            float f = segment_hit(x0, x, tri + 9 * t, tri + 9 * t + 3, tri + 9 * t + 6);
+            float y0[3];
+            start_for(s, t, x0, y0);
+            float f = segment_hit(y0, x, tri + 9 * t, tri + 9 * t + 3, tri + 9 * t + 6);
             if (f >= 0.0f && f < first) {
                 first = f;
                 best = t;
@@ -260,10 +284,16 @@ static int64_t nearest_surface(const weir_sim *s, const float *x, float *q, floa
     return found;
 }
 
-/* Remove the velocity of particle i (v: (3, n)) along -n. */
-static inline void stop_into(float *v, int64_t n, int64_t i, const float *nrm)
+/* Remove the velocity of particle i (v: (3, n)) along -n relative to
+ * triangle t's solid, whose point q moves with it. */
+static inline void stop_into(const weir_sim *s, int64_t t, const float *q, float *v, int64_t n,
+                             int64_t i, const float *nrm)
 {
-    float vn = v[i] * nrm[0] + v[n + i] * nrm[1] + v[2 * n + i] * nrm[2];
+    float u[3] = {0.0f, 0.0f, 0.0f};
+    int32_t k = tri_mover(s, t);
+    if (k >= 0)
+        body_velocity(s, k, q, u);
+    float vn = (v[i] - u[0]) * nrm[0] + (v[n + i] - u[1]) * nrm[1] + (v[2 * n + i] - u[2]) * nrm[2];
     if (vn < 0.0f)
         for (int c = 0; c < 3; c++)
             v[c * n + i] -= vn * nrm[c];
@@ -283,14 +313,15 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
     float at;
     int64_t t = first_crossing(s, x0, x, &at);
     if (t >= 0) {  /* crossed: back on the side it came from */
-        float nrm[3] = {nrms[21 * t], nrms[21 * t + 1], nrms[21 * t + 2]}, d[3];
-        sub3(x0, x, d);
+        float nrm[3] = {nrms[21 * t], nrms[21 * t + 1], nrms[21 * t + 2]}, d[3], y0[3];
+        start_for(s, t, x0, y0);
+        sub3(y0, x, d);
         if (dot3(d, nrm) < 0.0f)
             for (int c = 0; c < 3; c++)
                 nrm[c] = -nrm[c];
         for (int c = 0; c < 3; c++)
-            x[c] = x0[c] + at * (x[c] - x0[c]) + out * nrm[c];
-        stop_into(v, n, i, nrm);
+            x[c] = y0[c] + at * (x[c] - y0[c]) + out * nrm[c];
+        stop_into(s, t, x, v, n, i, nrm);
         moved = 1;
     }
     float q[3], nrm[3];
@@ -299,8 +330,9 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
         float d[3];
         sub3(x, q, d);
         if (two_sided[t]) {  /* an open sheet: the side the particle came from */
-            float d0[3];
-            sub3(x0, q, d0);
+            float d0[3], y0[3];
+            start_for(s, t, x0, y0);
+            sub3(y0, q, d0);
             if (dot3(d0, nrm) < 0.0f)
                 for (int c = 0; c < 3; c++)
                     nrm[c] = -nrm[c];
@@ -312,7 +344,7 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
                 dir[c] = (side > 0.0f && dist > 1e-6f * r) ? d[c] / dist : nrm[c];
             for (int c = 0; c < 3; c++)
                 x[c] = q[c] + out * dir[c];
-            stop_into(v, n, i, dir);
+            stop_into(s, t, q, v, n, i, dir);
             moved = 1;
         }
     }

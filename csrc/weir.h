@@ -77,6 +77,17 @@ typedef struct {
     float *tri;               /* (ntri, 9) their corners x, y, z three times [m] */
     float *tri_normal;        /* (ntri, 7, 3) outward pseudo-normals: face, corners, edges ab bc ca */
     int32_t *tri_side;        /* (ntri) 1: an open sheet, kept out of from both sides */
+    /* Moving solids (nbody 0: every solid static, the arrays below unused).
+     * Each body moves rigidly from its rest pose, where pos, normal and tri
+     * were given; weir_sim_move_bodies places it. body and rest stay in the
+     * order given. */
+    int32_t nbody;
+    int32_t *body;            /* (n) the body each particle moves with, -1: static */
+    float *rest;              /* (7, n) positions, normals, then areas, at the rest pose */
+    float *vel;               /* (3, n) out: each particle's velocity over the last move [m/s] */
+    int32_t *tri_body;        /* (ntri) the body each triangle moves with, -1: static */
+    float *tri_rest;          /* (ntri, 9) the corners at the rest pose */
+    float *tri_normal_rest;   /* (ntri, 21) the pseudo-normals at the rest pose */
 } weir_boundary;
 
 typedef struct {
@@ -120,6 +131,12 @@ double weir_sim_delta(const weir_sim *sim);
 /* mu [kg/m^2]: the mass per area of a sheet that reads as the missing lattice layer */
 double weir_sim_sheet_mass(const weir_sim *sim);
 int weir_sim_set_boundary(weir_sim *sim, weir_boundary *b);
+/* Place the moving solids for the coming step: pose and prev are (nbody, 12)
+ * rigid transforms from the rest pose (a rotation, row-major, then a
+ * translation) at the end and at the start of the step. Boundary particles
+ * and triangles go to pose, their velocities are the move over time_step,
+ * and the boundary particles are sorted again (their masses move with them). */
+int weir_sim_move_bodies(weir_sim *sim, const double *pose, const double *prev);
 int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
                        int32_t *indices, int64_t capacity);

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -220,6 +221,41 @@ def test_bake_through_the_operator_and_play_back(bpy_scene, blender, tmp_path):
     # Before the bake's first frame nothing is shown.
     bpy.context.scene.frame_set(0)
     assert particles.hide_render and bpy.data.objects["Tank.surface"].hide_render
+
+
+@pytest.mark.slow
+def test_an_animated_obstacle_moves_through_the_water(bpy_scene, blender, tmp_path):
+    """Object animation becomes keyframes, one per frame from the frame
+    before the first (t = 0), from the pose the mesh is written at."""
+    bpy = bpy_scene
+    cache = tmp_path / "cache"
+    domain, fluid, torus = _liquid_scene(bpy, cache, frames=4)
+    for frame, x, turn in ((0, 0.42, 0.0), (4, 0.30, 0.8)):
+        torus.location.x, torus.rotation_euler.z = x, turn
+        torus.keyframe_insert("location", frame=frame)
+        torus.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_set(3)  # the export evaluates each frame, then comes back here
+    states = _bake(bpy, blender, domain)
+    assert states[-1].status == "complete", domain.weir.bake_message
+    assert bpy.context.scene.frame_current == 3
+    scene = tomllib.loads((cache / "input" / "scene.toml").read_text())
+    keys = scene["obstacle"][0]["keyframe"]
+    assert [k["time"] for k in keys] == [0.0, 0.04, 0.08, 0.12, 0.16]
+    assert keys[0]["translation"] == [0.0, 0.0, 0.0] and keys[0]["rotation"] == [0.0, 0.0, 0.0]
+    # the ring's pose at frame 4 from its pose at frame 0, where its mesh is written
+    ring = np.loadtxt(cache / "input" / "obstacle_Ring.obj", usecols=(1, 2, 3), comments="f")
+    bpy.context.scene.frame_set(0)
+    start = np.array(torus.matrix_world)
+    world = np.array([list(torus.matrix_world @ v.co) for v in torus.data.vertices])
+    np.testing.assert_allclose(ring, world, atol=1e-6)
+    bpy.context.scene.frame_set(4)
+    move = np.array(torus.matrix_world) @ np.linalg.inv(start)
+    np.testing.assert_allclose(keys[-1]["translation"], move[:3, 3], atol=1e-6)
+    assert keys[-1]["rotation"][2] == pytest.approx(np.degrees(0.8), abs=1e-4)
+    manifest = read_manifest(cache)
+    assert manifest["status"] == "complete"
+    rows = [json.loads(line) for line in (cache / "frames.jsonl").read_text().splitlines()]
+    assert [r["stats"]["leaks"] for r in rows if "stats" in r] == [0, 0, 0, 0]
 
 
 @pytest.mark.slow

@@ -457,6 +457,33 @@ def test_a_tank_around_a_solid_resumes(tmp_path):
     assert manifest(out)["particles"] == manifest(whole)["particles"]
 
 
+def test_an_animated_obstacle_resumes_identically(tmp_path):
+    # Its pose is a function of the step's time, its boundary particles set
+    # from their rest pose every step: a resume on another thread count
+    # writes the same bytes.
+    path = toml_file(tmp_path, {**SCENE, "simulation": {**SCENE["simulation"], "frames": 4}})
+    path.write_text(path.read_text() + """
+[[obstacle]]
+shape = "box"
+scale = [0.1, 0.5, 0.4]
+[[obstacle.keyframe]]
+time = 0.0
+translation = [1.1, 0.25, 0.3]
+[[obstacle.keyframe]]
+time = 0.08
+translation = [0.9, 0.25, 0.35]
+rotation = [0.0, 20.0, 0.0]
+""")
+    whole, out = tmp_path / "whole", tmp_path / "bake"
+    bake(load_scene(path), whole, threads=2, progress=False)
+    bake(load_scene(path), out, frames=2, threads=1, progress=False)
+    assert bake(load_scene(path), out, threads=2, progress=False,
+                resume=True).status == "complete"
+    assert names(out) == names(whole) == [f"frame_{f:04d}.ply" for f in range(1, 5)]
+    differ = [n for n in names(whole) if (out / n).read_bytes() != (whole / n).read_bytes()]
+    assert not differ
+
+
 def test_a_second_sigterm_still_ends_the_bake_cleanly():
     # The add-on's PR_SET_PDEATHSIG sends SIGTERM once per thread of the dying
     # Blender the bake is handed to: the second one killed the bake with its

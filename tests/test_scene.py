@@ -528,7 +528,8 @@ def test_shape_obstacle_is_stored(scene_dict, write_scene):
     assert scene.boundary_spacing(creature) == pytest.approx(0.0375)
     assert scene.boundary_spacing() == scene.boundary_spacing(None) == pytest.approx(0.0375)
     assert [f.name for f in dataclasses.fields(Obstacle)] == [
-        "scale", "rotation", "translation", "mesh", "shape", "text", "sampling", "spacing", "seed"]
+        "scale", "rotation", "translation", "mesh", "shape", "text", "sampling", "spacing", "seed",
+        "keyframe"]
 
 
 def test_shape_obstacles_round_trip(scene_dict, write_scene):

@@ -114,12 +114,21 @@ def toml_value(value: Any) -> str:
     raise TypeError(f"no TOML form for {type(value).__name__}")
 
 
+def _sub_tables(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
 def toml_text(tables: dict[str, Any]) -> str:
-    """Tables (dict) and arrays of tables (list of dict) as TOML text."""
+    """Tables (dict) and arrays of tables (list of dict) as TOML text; an
+    entry's own arrays of tables (an obstacle's keyframes) follow it as
+    ``[[name.key]]``."""
     lines: list[str] = []
     for name, table in tables.items():
         for entry in table if isinstance(table, list) else [table]:
             lines.append(f"[[{name}]]" if isinstance(table, list) else f"[{name}]")
-            lines += [f"{k} = {toml_value(v)}" for k, v in entry.items()]
+            lines += [f"{k} = {toml_value(v)}" for k, v in entry.items() if not _sub_tables(v)]
             lines.append("")
+            for k, v in entry.items():
+                if _sub_tables(v):
+                    lines += toml_text({f"{name}.{k}": v}).splitlines() + [""]
     return "\n".join(lines)

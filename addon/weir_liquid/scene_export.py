@@ -67,6 +67,41 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     os.replace(temporary, path)
 
 
+def obstacle_keyframes(scene: bpy.types.Scene, obj: bpy.types.Object, first: int, last: int,
+                       fps: float, unit: float) -> list[dict]:
+    """The rigid motion of ``obj`` over frames first..last (object animation,
+    parenting, constraints: its evaluated world transform) as
+    ``[[obstacle.keyframe]]`` tables, one per frame at (frame - first) / fps,
+    from its pose at ``first``, where its mesh is written; none if it does
+    not move."""
+    import mathutils
+
+    current = scene.frame_current
+    matrices = []
+    try:
+        for frame in range(first, last + 1):
+            scene.frame_set(frame)
+            matrices.append(np.array(obj.matrix_world, dtype=np.float64))
+    finally:
+        scene.frame_set(current)
+    start = matrices[0]
+    if all(np.allclose(m, start, rtol=0.0, atol=1e-9) for m in matrices):
+        return []
+    keys = [{"time": 0.0, "translation": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0]}]
+    for k, m in enumerate(matrices[1:], 1):
+        move = m @ np.linalg.inv(start)
+        turn = move[:3, :3]
+        if not np.allclose(turn @ turn.T, np.eye(3), atol=1e-5):
+            raise ExportError(f"Obstacle object {obj.name!r} changes its size or shape at frame "
+                              f"{first + k}: an animated obstacle may only move and turn; keep "
+                              "its scale fixed")
+        euler = mathutils.Matrix(turn.tolist()).to_euler("XYZ")
+        keys.append({"time": single(k / fps),
+                     "translation": [single(v * unit) for v in move[:3, 3]],
+                     "rotation": [single(np.degrees(a)) for a in euler]})
+    return keys
+
+
 def domain_bounds(domain: bpy.types.Object, unit: float) -> tuple[list[float], list[float]]:
     """World-space bounds of the domain's bounding box in metres."""
     matrix = np.array(domain.matrix_world, dtype=np.float64)
@@ -121,20 +156,35 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
     tables = scene_tables(scene, domain)
     folder = cache_dir(domain) / INPUT_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    depsgraph = bpy.context.evaluated_depsgraph_get()
     unit = scene.unit_settings.scale_length
+    s = domain.weir
+    fps = tables["simulation"]["fps"]
+    # The cache's frame 1 (t = 1 / fps) shows at frame_start, so the bake
+    # starts (t = 0) at the frame before it: every mesh as it is then.
+    zero = s.frame_start - 1
+    motion = {obj.name: obstacle_keyframes(scene, obj, zero, s.frame_end, fps, unit)
+              for obj in obstacles}
     entries = {"fluid_mesh": [], "obstacle": []}
-    for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles)):
-        for obj in objects:
-            name = f"{kind}_{_safe(obj.name)}.obj"
-            vertices, faces = world_triangles(obj, depsgraph, unit)
-            if not len(faces):
-                raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} has no faces")
-            write_obj(folder / name, vertices, faces)
-            entry = {"mesh": name}
-            if kind == "fluid_mesh":
-                entry["velocity"] = [single(v * unit) for v in obj.weir.initial_velocity]
-            entries[kind].append(entry)
+    current = scene.frame_current
+    scene.frame_set(zero)
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles)):
+            for obj in objects:
+                name = f"{kind}_{_safe(obj.name)}.obj"
+                vertices, faces = world_triangles(obj, depsgraph, unit)
+                if not len(faces):
+                    raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} has no "
+                                      "faces")
+                write_obj(folder / name, vertices, faces)
+                entry = {"mesh": name}
+                if kind == "fluid_mesh":
+                    entry["velocity"] = [single(v * unit) for v in obj.weir.initial_velocity]
+                elif motion[obj.name]:
+                    entry["keyframe"] = motion[obj.name]
+                entries[kind].append(entry)
+    finally:
+        scene.frame_set(current)
     tables["fluid_mesh"] = entries["fluid_mesh"]
     if entries["obstacle"]:
         tables["obstacle"] = entries["obstacle"]

@@ -203,7 +203,8 @@ def _solver(scene: Scene, solids: Solids, positions, velocities, ids=None):
     surface = solids.surface() if scene.obstacles else None
     try:
         solver = core.Solver(solver_params(scene), positions, velocities, ids=ids,
-                             boundary=boundary, surface=surface)
+                             boundary=boundary, surface=surface,
+                             bodies=solids.bodies() if scene.obstacles else None)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
     if boundary is not None and solver.params.method == "nie":

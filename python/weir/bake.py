@@ -28,7 +28,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from . import __version__, assemble, folder, manifest, solids, state
+from . import __version__, assemble, folder, manifest, motion, solids, state
 from .clock import duration, now
 from .errors import SimulationError, WeirError
 from .export import FRAME_NAME, ExportSettings, export_arrays, mesh_name, vdb_name
@@ -255,6 +255,7 @@ class _Bake:
                                      particle_radius=scene.simulation.particle_radius,
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
         self.inside = obstacles.inside if obstacles is not None else None
+        self.motions = obstacles.motions if obstacles is not None else []
         self.carved = obstacles.carved if obstacles is not None else 0
         self.threads_used: int | None = None
         self.log = manifest.FrameLog(out)
@@ -340,6 +341,7 @@ class _Bake:
         start = time.perf_counter()
         records = []
         crossed = None
+        dt = self.scene.simulation.time_step
         if self.inside:
             crossed = np.zeros(self.solver.n, dtype=bool)
             before = self._positions_by_id()
@@ -349,9 +351,10 @@ class _Bake:
             records.append(self._step(frame))
             if crossed is not None:
                 after = self._positions_by_id()
-                crossed |= self.inside.crossed(before, after)
+                t = self.steps * dt
+                crossed |= self.inside.crossed(before, after, t - dt, t)
                 before = after
-        leaks = (int((crossed | self.inside.contains(before)).sum())
+        leaks = (int((crossed | self.inside.contains(before, self.steps * dt)).sum())
                  if self.inside else 0)
         stats = frame_stats(frame, records, time.perf_counter() - start, leaks)
         written = time.perf_counter()
@@ -388,8 +391,12 @@ class _Bake:
         return out
 
     def _step(self, frame: int):
+        dt = self.scene.simulation.time_step
         self.steps += 1
         try:
+            if self.motions:  # the animated obstacles where this step ends (weir.motion)
+                self.solver.move_bodies(motion.poses(self.motions, self.steps * dt),
+                                        motion.poses(self.motions, (self.steps - 1) * dt))
             st = self.solver.step()
         except WeirError as e:
             raise SimulationError(f"the solver failed at frame {frame} (step {self.steps}): "

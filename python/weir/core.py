@@ -270,6 +270,11 @@ class Solver:
         corners a, b, c and its edges ab, bc, ca; ``weir.solids.pseudo_normals``)
         and (m,) bool (an open sheet), which fluid is kept out of after each
         step.
+    bodies : tuple, optional
+        ``(particle_body, triangle_body)``: for solids that move, the body
+        (0, 1, ...) each boundary particle (nb,) and each surface triangle
+        (m,) moves with, -1 for a static one. The positions given are the
+        bodies' rest pose; ``move_bodies`` places them.
 
     The state lives in ``pos``/``vel`` (3, n) float32, ``density``,
     ``pressure`` (n,) float32 and ``ids`` (n,) int32. Particles are re-sorted
@@ -277,7 +282,7 @@ class Solver:
     """
 
     def __init__(self, params: SolverParams, positions, velocities=None, ids=None,
-                 boundary=None, surface=None):
+                 boundary=None, surface=None, bodies=None):
         positions = np.asarray(positions, dtype=np.float64)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
@@ -303,9 +308,9 @@ class Solver:
         if sim == ffi.NULL:
             raise WeirError(ffi.string(lib.weir_last_error()).decode())
         self._sim = ffi.gc(sim, lib.weir_sim_free)
-        self._set_boundary(boundary, surface)
+        self._set_boundary(boundary, surface, bodies)
 
-    def _set_boundary(self, boundary, surface) -> None:
+    def _set_boundary(self, boundary, surface, bodies=None) -> None:
         if boundary is None:
             boundary = (np.zeros((0, 3)), np.zeros((0, 3)))
         if len(boundary) not in (2, 3):
@@ -346,7 +351,58 @@ class Solver:
         b.tri = _ptr("float *", "surface_triangles", self._tri, np.float32, (nt, 9))
         b.tri_normal = _ptr("float *", "surface_normals", self._tri_normal, np.float32, (nt, 21))
         b.tri_side = _ptr("int32_t *", "surface_two_sided", self._tri_side, np.int32, (nt,))
+        self.nbody = 0
+        if bodies is not None:
+            self._set_bodies(b, bodies, nb, nt)
         _check(lib.weir_sim_set_boundary(self._sim, b))
+
+    def _set_bodies(self, b, bodies, nb: int, nt: int) -> None:
+        particle_body, triangle_body = (np.asarray(a) for a in bodies)
+        if particle_body.shape != (nb,) or triangle_body.shape != (nt,):
+            raise WeirError(f"bodies: expected ({nb},) and ({nt},), got {particle_body.shape} "
+                            f"and {triangle_body.shape}")
+        self.nbody = int(max(particle_body.max(initial=-1), triangle_body.max(initial=-1)) + 1)
+        if self.nbody == 0:
+            return
+        self._body = np.ascontiguousarray(particle_body, dtype=np.int32)
+        self._rest = np.ascontiguousarray(np.r_[self._bpos, self._bnormal, self._barea[None]],
+                                          dtype=np.float32)
+        self._bvel = np.zeros((3, nb), np.float32)
+        self._tri_body = np.ascontiguousarray(triangle_body, dtype=np.int32)
+        self._tri_rest = self._tri.copy()
+        self._tri_normal_rest = self._tri_normal.copy()
+        b.nbody = self.nbody
+        b.body = _ptr("int32_t *", "body", self._body, np.int32, (nb,))
+        b.rest = _ptr("float *", "rest", self._rest, np.float32, (7, nb))
+        b.vel = _ptr("float *", "boundary_vel", self._bvel, np.float32, (3, nb))
+        b.tri_body = _ptr("int32_t *", "tri_body", self._tri_body, np.int32, (nt,))
+        b.tri_rest = _ptr("float *", "tri_rest", self._tri_rest, np.float32, (nt, 9))
+        b.tri_normal_rest = _ptr("float *", "tri_normal_rest", self._tri_normal_rest,
+                                 np.float32, (nt, 21))
+
+    def move_bodies(self, pose, prev) -> None:
+        """Place the moving solids for the next step: ``pose`` and ``prev``
+        (nbody, 3, 4) are each body's rigid transform [R | t] from its rest
+        pose at the end and at the start of that step (R a rotation). The
+        boundary particles' velocities become their move over time_step."""
+        mats = []
+        for name, m in (("pose", pose), ("prev", prev)):
+            m = np.asarray(m, dtype=np.float64)
+            if m.shape != (self.nbody, 3, 4):
+                raise WeirError(f"move_bodies: {name} must have shape ({self.nbody}, 3, 4), "
+                                f"got {m.shape}")
+            r = m[:, :, :3]
+            if not np.allclose(r @ r.transpose(0, 2, 1), np.eye(3), atol=1e-6):
+                raise WeirError(f"move_bodies: {name} holds a matrix that is not a rotation")
+            mats.append(np.ascontiguousarray(np.c_[r.reshape(-1, 9), m[:, :, 3]]))
+        _check(lib.weir_sim_move_bodies(
+            self._sim, _ptr("double *", "pose", mats[0], np.float64, (self.nbody, 12), False),
+            _ptr("double *", "prev", mats[1], np.float64, (self.nbody, 12), False)))
+
+    @property
+    def boundary_vel(self) -> np.ndarray:
+        """(3, nb) boundary particle velocities in m/s over the last move (read-only)."""
+        return self._read_only(self._bvel if self.nbody else np.zeros_like(self._bpos))
 
     @staticmethod
     def _read_only(a: np.ndarray) -> np.ndarray:
@@ -371,7 +427,8 @@ class Solver:
 
     def set_boundary_mass(self, mass) -> None:
         """Replace the boundary masses (nb,) in kg, in ``boundary_pos`` order
-        (``weir.refit``); each must be finite and > 0."""
+        (``weir.refit``); each must be finite and > 0. With moving solids,
+        before the first ``move_bodies``: they then move with them."""
         mass = np.asarray(mass, dtype=np.float64)
         if mass.shape != self._bmass.shape:
             raise WeirError(f"boundary mass: expected shape {self._bmass.shape}, "

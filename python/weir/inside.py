@@ -46,11 +46,16 @@ class Inside:
     faces : sequence of (faces,) bool arrays, optional
         The faces of each mesh that ``crossed`` tests (default all): a face
         lying on a container wall is one no fluid can cross.
+    motion : sequence of callables or None, optional
+        Per mesh, None (static) or time -> (R, t), the rigid move x -> R x + t
+        from where the mesh was given (``weir.motion.Motion.pose``): the tests
+        then take it where it is at the times they are given.
     """
 
     def __init__(self, meshes: Sequence["trimesh.Trimesh"], names: Sequence[str] | None = None,
-                 faces: Sequence[np.ndarray] | None = None):
+                 faces: Sequence[np.ndarray] | None = None, motion: Sequence[Any] | None = None):
         self.meshes = list(meshes)
+        self.motion = list(motion) if motion is not None else [None] * len(self.meshes)
         self.faces = list(faces) if faces is not None else None
         if names is None:
             names = [m.metadata.get("name", f"mesh {i}") for i, m in enumerate(self.meshes, 1)]
@@ -73,12 +78,21 @@ class Inside:
         """The inside test of obstacles, loaded with ``load_mesh``."""
         return cls([load_mesh(o, scene_dir) for o in obstacles])
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
+    def _given(self, k: int, points: np.ndarray, time: float) -> np.ndarray:
+        """Points in mesh k's frame as given, at ``time``."""
+        if self.motion[k] is None:
+            return points
+        r, t = self.motion[k](time)
+        return (points - t) @ r
+
+    def contains(self, points: np.ndarray, time: float = 0.0) -> np.ndarray:
         """Whether each point is inside any of the watertight solids.
 
         Parameters
         ----------
         points : (n, 3) float array, m
+        time : float
+            s: where animated solids are (``motion``).
 
         Returns
         -------
@@ -86,16 +100,18 @@ class Inside:
         """
         points = _points_array(points)
         inside = np.zeros(len(points), dtype=bool)
-        for test, bounds in zip(self.tests, self.bounds):
+        for k, (test, bounds) in enumerate(zip(self.tests, self.bounds)):
             if test is None:
                 continue
-            candidate = np.flatnonzero(~inside & np.all((points >= bounds[0])
-                                                        & (points <= bounds[1]), axis=1))
+            p = self._given(k, points, time)
+            candidate = np.flatnonzero(~inside & np.all((p >= bounds[0])
+                                                        & (p <= bounds[1]), axis=1))
             if len(candidate):
-                inside[candidate] = test(points[candidate])
+                inside[candidate] = test(p[candidate])
         return inside
 
-    def crossed(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    def crossed(self, start: np.ndarray, end: np.ndarray, t0: float = 0.0,
+                t1: float = 0.0) -> np.ndarray:
         """Whether each straight segment from ``start`` to ``end`` crosses the
         surface of a solid: a particle that went into one, or through a thin
         one to its other side, in that time.
@@ -103,6 +119,9 @@ class Inside:
         Parameters
         ----------
         start, end : (n, 3) float arrays, m
+        t0, t1 : float
+            s: the times of start and end, where animated solids are then
+            (their segments are taken relative to the solid).
 
         Returns
         -------
@@ -114,14 +133,15 @@ class Inside:
             self._crossings = [SegmentCrossings(m.submesh([np.flatnonzero(f)], append=True))
                                if f.any() else None for m, f in zip(self.meshes, masks)]
         hit = np.zeros(len(start), dtype=bool)
-        lo, hi = np.minimum(start, end), np.maximum(start, end)
-        for test, bounds in zip(self._crossings, self.bounds):
+        for k, (test, bounds) in enumerate(zip(self._crossings, self.bounds)):
             if test is None:
                 continue
+            a, b = self._given(k, start, t0), self._given(k, end, t1)
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
             candidate = np.flatnonzero(~hit & np.all((hi >= bounds[0]) & (lo <= bounds[1]),
                                                      axis=1))
             if len(candidate):
-                hit[candidate] = test.crosses(start[candidate], end[candidate])
+                hit[candidate] = test.crosses(a[candidate], b[candidate])
         return hit
 
 

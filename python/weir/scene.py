@@ -31,8 +31,8 @@ from .schema import SceneError
 from .schema import fail as _fail
 from .schema import label as _label
 from .schema import show as _show
-from .tables import (REPLACED_KEYS, TABLES, Container, Fluid, FluidBox, FluidMesh, Obstacle,
-                     Output, Simulation, Table, fill_lattice, lattice_shape)
+from .tables import (REPLACED_KEYS, TABLES, Container, Fluid, FluidBox, FluidMesh, Keyframe,
+                     Obstacle, Output, Simulation, Table, fill_lattice, lattice_shape)
 from .shapes import SHAPES
 
 #: The top-level key of the ``[resolution.NAME]`` tables.
@@ -160,7 +160,13 @@ class Scene:
 
 
 def _asdict(table: Any) -> dict[str, Any]:
-    return {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
+    out = {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
+    if isinstance(table, Obstacle):  # an animated one's place is its keyframes'
+        if table.moving:
+            del out["translation"], out["rotation"]
+        else:
+            del out["keyframe"]
+    return out
 
 
 def load_scene(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None,
@@ -322,6 +328,7 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
         if obstacle.mesh is not None and obstacle.shape is not None:
             _fail(path, f"{label} has both mesh = {_show(obstacle.mesh)} and shape = "
                   f"{_show(obstacle.shape)}: give one of them")
+        obstacle = _keyframes(obstacle, label, path)
         if obstacle.shape is not None:
             resolved.append(obstacle)
             continue
@@ -331,6 +338,30 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
         mesh = _mesh_file(path, label, base, obstacle.mesh)
         resolved.append(dataclasses.replace(obstacle, mesh=str(mesh)))
     return tuple(resolved)
+
+
+def _keyframes(obstacle: Obstacle, label: str, path: Path | None) -> Obstacle:
+    """An animated obstacle with its keyframes checked (two or more, times
+    increasing) and its translation and rotation set to its pose at t = 0."""
+    if not obstacle.keyframe:
+        return obstacle
+    keys = tuple(schema.parse_table(k, Keyframe, f"{label} keyframe #{i}", path)
+                 for i, k in enumerate(obstacle.keyframe, 1))
+    if len(keys) < 2:
+        _fail(path, f"{label} has one [[obstacle.keyframe]]: give two or more (time, "
+              "translation, rotation), or none and a static translation and rotation")
+    for i in range(1, len(keys)):
+        if not keys[i].time > keys[i - 1].time:
+            _fail(path, f"{label} keyframe #{i + 1} time = {keys[i].time:g} s is not after "
+                  f"keyframe #{i}'s {keys[i - 1].time:g} s: list the keys in time order")
+    if obstacle.translation != (0.0, 0.0, 0.0) or obstacle.rotation != (0.0, 0.0, 0.0):
+        _fail(path, f"{label} has both keyframes and a static translation or rotation: give "
+              "its place in the keyframes only (scale stays in [[obstacle]])")
+    from .motion import Motion
+
+    translation, rotation = Motion(keys).start()
+    return dataclasses.replace(obstacle, keyframe=keys, translation=translation,
+                               rotation=rotation)
 
 
 def _resolve_fluid_meshes(meshes: tuple[FluidMesh, ...],

@@ -110,11 +110,42 @@ class Solids:
 
     @property
     def inside(self) -> Inside | None:
-        """The inside test of the union of the obstacles, None without any."""
+        """The inside test of the union of the obstacles, None without any;
+        an animated one's at its pose at the time given."""
         if self._inside is None and self.scene.obstacles:
+            motions = self.motions
             self._inside = Inside(self.meshes, faces=[
-                self._reachable(m.triangles_center, m.face_normals) for m in self.meshes])
+                self._reachable(m.triangles_center, m.face_normals) for m in self.meshes],
+                motion=[motions[self.body_of[i]].pose if self._moves(i) else None
+                        for i in range(len(self.meshes))])
         return self._inside
+
+    def _moves(self, index: int) -> bool:
+        return self.scene.obstacles[index].moving
+
+    @property
+    def body_of(self) -> dict[int, int]:
+        """Obstacle index -> body number (0, 1, ...) of the animated ones."""
+        moving = [i for i in range(len(self.scene.obstacles)) if self._moves(i)]
+        return {i: k for k, i in enumerate(moving)}
+
+    @property
+    def motions(self) -> list:
+        """The ``weir.motion.Motion`` of each body (``body_of``)."""
+        from .motion import Motion
+
+        return [Motion(self.scene.obstacles[i].keyframe) for i in self.body_of]
+
+    def bodies(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """For ``weir.core.Solver``: the body each boundary particle and each
+        surface triangle moves with (-1: static), after ``boundary`` and
+        ``surface``; None if nothing moves."""
+        body = self.body_of
+        if not body:
+            return None
+        of = [body.get(i, -1) for i in range(len(self.scene.obstacles))]
+        return (np.repeat(of, self.counts).astype(np.int32),
+                np.repeat(of, self.tri_counts).astype(np.int32))
 
     def _closest(self, index: int) -> "_ClosestPoints":
         """Closest points on obstacle ``index``'s reachable faces (built once:
@@ -158,6 +189,7 @@ class Solids:
                 self.say(f"weir: obstacle {i + 1}/{len(self.scene.obstacles)} "
                          f"({self._what(i)}): boundary particles")
             parts.append(self._prepared(i))
+        self.counts = [len(p[0]) for p in parts]
         if not parts:
             return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
         points, normals, area = (np.concatenate(a) for a in zip(*parts))
@@ -176,6 +208,7 @@ class Solids:
                           & (tri.min(axis=1) <= self.hi + reach), axis=1)
             parts.append((tri[near], pseudo_normals(mesh)[near],
                           np.full(int(near.sum()), not mesh.is_watertight)))
+        self.tri_counts = [len(p[0]) for p in parts]
         if not parts:
             return np.zeros((0, 3, 3)), np.zeros((0, 7, 3)), np.zeros(0, dtype=bool)
         return tuple(np.concatenate(a) for a in zip(*parts))
@@ -266,7 +299,9 @@ class Solids:
         return points[keep], normals[keep], keep
 
     def _reachable(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Samples inside the container and not facing a wall across less than 2r."""
+        """Samples inside the container and not facing a wall across less than
+        2r (at its pose at t = 0, for an animated solid: one that slides along
+        a wall keeps that face against it)."""
         t, gap = self.tol, 2.0 * self.r
         inside = np.all((points >= self.lo - t) & (points <= self.hi + t), axis=1)
         against = ((points - self.lo < gap) & (normals < -0.5)) | (

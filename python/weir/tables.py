@@ -209,6 +209,33 @@ class FluidMesh(Placement):
     velocity: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), SPEED)
 
 
+def tables(value: Any) -> tuple:
+    """An array of tables (``[[obstacle.keyframe]]``), each checked later."""
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
+        raise schema.BadType("an array of tables, one [[obstacle.keyframe]] per key")
+    return tuple(value)
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """``[[obstacle.keyframe]]``: where an animated obstacle is at a time
+    (``weir.motion``).
+
+    Attributes
+    ----------
+    time : float
+        s, from the start of the bake.
+    translation : tuple of 3 float
+        Offset in m.
+    rotation : tuple of 3 float
+        Euler angles in degrees, about X, then Y, then Z.
+    """
+
+    time: float = schema.key(schema.number, check=schema.within(0.0, 1e7, "s"))
+    translation: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), PLACE)
+    rotation: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), TURN)
+
+
 @dataclass(frozen=True, kw_only=True)
 class Obstacle(Placement):
     """``[[obstacle]]``: a static solid, a mesh file or a built-in shape.
@@ -231,6 +258,9 @@ class Obstacle(Placement):
         (see ``Scene.boundary_spacing``).
     seed : int
         Seed of the "random" sampling.
+    keyframe : tuple of Keyframe
+        Two or more make it an animated obstacle (``weir.motion``); its
+        translation and rotation are then its pose at t = 0.
     """
 
     mesh: str | None = schema.key(schema.string, None)
@@ -239,6 +269,12 @@ class Obstacle(Placement):
     sampling: str = schema.key(schema.string, "even", schema.one_of("even", "vertices", "random"))
     spacing: float = schema.key(schema.number, 0.0, schema.at_least(0))
     seed: int = schema.key(schema.integer, 0, schema.at_least(0))
+    keyframe: tuple = schema.key(tables, ())
+
+    @property
+    def moving(self) -> bool:
+        """Whether keyframes move it."""
+        return len(self.keyframe) > 0
 
 
 @dataclass(frozen=True)
