@@ -129,6 +129,11 @@ void weir_sim_free(weir_sim *s)
     free(s->bnum);
     free(s->bfit);
     free(s->body_box);
+    free(s->bbody);
+    free(s->body_acc);
+    free(s->body_force);
+    free(s->body_acc_ext);
+    free(s->body_support);
     free(s->tri_start);
     free(s->tri_cells);
     free(s->tri_cursor);
@@ -148,6 +153,18 @@ double weir_sim_sheet_mass(const weir_sim *s)
 int weir_sim_set_boundary(weir_sim *s, weir_boundary *b)
 {
     return boundary_set(s, b);
+}
+
+int weir_sim_body_forces(const weir_sim *s, double *out)
+{
+    if (s->bnd.nbody <= 0 || !out) {
+        weir_set_error("body_forces: the boundary has %d moving bodies, or out is NULL",
+                       (int)s->bnd.nbody);
+        return 1;
+    }
+    for (int64_t k = 0; k < 6 * (int64_t)s->bnd.nbody; k++)
+        out[k] = s->body_force[k] + s->body_support[k];
+    return 0;
 }
 
 int weir_sim_move_bodies(weir_sim *s, const double *pose, const double *prev)

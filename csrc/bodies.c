@@ -65,7 +65,7 @@ int bodies_move(weir_sim *s, const double *pose, const double *prev)
             s->bfit[s->bsrc[i]] = b->mass[i];
     /* every particle from its rest pose, in the order given: the sort that
      * follows then gives an order that depends only on where they are */
-#pragma omp parallel for num_threads(s->threads) schedule(static)
+#pragma omp parallel for num_threads(boundary_threads(s)) schedule(static)
     for (int64_t i = 0; i < n; i++) {
         int32_t k = b->body[i];
         double x[3], nr[3];
@@ -99,9 +99,10 @@ int bodies_move(weir_sim *s, const double *pose, const double *prev)
     if (grid_sort_boundary(s, b, 1) || surface_set(s, b))
         return 1;
     /* velocities in the new order: the move from the start pose */
-#pragma omp parallel for num_threads(s->threads) schedule(static)
+#pragma omp parallel for num_threads(boundary_threads(s)) schedule(static)
     for (int64_t i = 0; i < n; i++) {
         const int32_t o = s->bsrc[i], k = b->body[o];
+        s->bbody[i] = (float)k;
         double x0[3], x1[3];
         if (k >= 0) {
             apply(prev + 12 * k, b->rest + o, n, x0);

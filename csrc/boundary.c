@@ -113,19 +113,33 @@ int boundary_set(weir_sim *s, weir_boundary *b)
     free(s->bnum);
     free(s->bfit);
     free(s->body_box);
+    free(s->bbody);
+    free(s->body_acc);
+    free(s->body_force);
+    free(s->body_acc_ext);
+    free(s->body_support);
     s->body_step = NULL;
     s->bsrc = NULL;
-    s->bnum = s->bfit = s->body_box = NULL;
+    s->bnum = s->bfit = s->body_box = s->bbody = NULL;
+    s->body_acc = s->body_force = s->body_acc_ext = s->body_support = NULL;
     s->moving = 0;
     if (b->nbody > 0) {
         s->body_step = calloc((size_t)b->nbody * 12, sizeof(float));
         s->bsrc = malloc(sizeof(int32_t) * (size_t)(b->n + 1));
         s->bfit = malloc(sizeof(float) * (size_t)(b->n + 1));
+        s->bbody = malloc(sizeof(float) * (size_t)(b->n + 1));
+        s->body_acc = calloc((size_t)(s->grid.nbricks + 1) * 6 * (size_t)b->nbody,
+                             sizeof(double));
+        s->body_force = calloc(6 * (size_t)b->nbody, sizeof(double));
+        s->body_acc_ext = calloc((size_t)(s->grid.nbricks + 1) * 6 * (size_t)b->nbody,
+                                 sizeof(double));
+        s->body_support = calloc(6 * (size_t)b->nbody, sizeof(double));
         if (s->model->moved) {
             s->bnum = malloc(sizeof(float) * (size_t)(b->n + 1));
             s->body_box = malloc(sizeof(float) * 12 * (size_t)(b->nbody + 1));
         }
-        if (!s->body_step || !s->bsrc || !s->bfit
+        if (!s->body_step || !s->bsrc || !s->bfit || !s->bbody || !s->body_acc || !s->body_force
+            || !s->body_acc_ext || !s->body_support
             || (s->model->moved && (!s->bnum || !s->body_box))) {
             weir_set_error("out of memory for %d moving bodies", (int)b->nbody);
             return 1;

@@ -256,15 +256,16 @@ int grid_sort_boundary(weir_sim *s, weir_boundary *b, int masses)
     }
     int32_t *key = s->bkey, *perm = s->bperm;
     float *tmp = s->btmp;
-    cell_keys(g, b->pos, b->pos + n, b->pos + 2 * n, n, key, s->threads);
-    counting_sort(g, key, n, perm, s->bstart, s->threads);
+    const int nt = boundary_threads(s);  /* the same order on any number */
+    cell_keys(g, b->pos, b->pos + n, b->pos + 2 * n, n, key, nt);
+    counting_sort(g, key, n, perm, s->bstart, nt);
     for (int k = 0; k < 3; k++) {
-        permute_f(perm, b->pos + k * n, tmp, n, s->threads);
-        permute_f(perm, b->normal + k * n, tmp, n, s->threads);
+        permute_f(perm, b->pos + k * n, tmp, n, nt);
+        permute_f(perm, b->normal + k * n, tmp, n, nt);
     }
-    permute_f(perm, b->area, tmp, n, s->threads);
+    permute_f(perm, b->area, tmp, n, nt);
     if (masses)
-        permute_f(perm, b->mass, tmp, n, s->threads);
+        permute_f(perm, b->mass, tmp, n, nt);
     if (s->bsrc)  /* moving solids: each sorted particle's place as given */
         memcpy(s->bsrc, perm, sizeof(int32_t) * (size_t)n);
     return 0;

@@ -136,6 +136,11 @@ struct weir_sim {
     float *bnum;                /* (n) as given: eq. (5) number density at rest (boundary_nie.c) */
     float *bfit;                /* (n) as given: the masses at the first move */
     float *body_box;            /* (nbody + 1, 12) the boundary's boxes (boundary_nie.c) */
+    float *bbody;               /* (n) the body of each sorted boundary particle, as a float */
+    double *body_acc;           /* (nbricks, nbody, 6) the fluid's force and moment, per brick */
+    double *body_force;         /* (nbody, 6) their sum: force, then moment about the origin */
+    double *body_acc_ext;       /* the same for the solids' hydrostatic support (pcisph.c) */
+    double *body_support;
     int moving;                 /* 1 once a body has moved: the keep-out follows the bodies */
     int64_t *tri_cursor;        /* (ncells + 1) scratch of the triangles' binning, kept */
     int64_t tri_cap;            /* entries allocated in tri_cells */
@@ -219,6 +224,14 @@ int64_t boundary_each(const weir_sim *s, const weir_particles *p, boundary_visit
  * boundary particles are as near. -1 if none faces it within 3r. */
 int32_t boundary_facing(const float *x0, int64_t n, int64_t i, const float *bx, const float *bn,
                         int64_t hc, const uint16_t *nb, int32_t m, float r);
+
+/* Threads for a pass over the boundary particles: one for a few thousand,
+ * where waking the others costs more than they save (a moving solid's
+ * passes run every step). */
+static inline int boundary_threads(const weir_sim *s)
+{
+    return s->bnd.n > 16 * WEIR_CHUNK ? s->threads : 1;
+}
 
 /* bodies.c: place the moving solids (weir_sim_move_bodies) */
 int bodies_move(weir_sim *s, const double *pose, const double *prev);

@@ -117,14 +117,69 @@ double pcisph_delta(const weir_params *prm, const kernel_t *ker)
     return -1.0 / (beta * (-dot - sgg));
 }
 
-/* Active brick a's boundary halo, rows x, y, z, mass, into dst (rows
- * s->bnl.buf_cap apart); nothing without boundary particles. */
+/* Active brick a's boundary halo, rows x, y, z, mass (and, once solids
+ * have moved, body), into dst (rows s->bnl.buf_cap apart); nothing without
+ * boundary particles. */
 static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
 {
     if (s->bnd.n > 0) {
         halo_copy(&s->bnl, a, s->bnd.pos, s->bnd.n, 3, dst);
         halo_copy(&s->bnl, a, s->bnd.mass, s->bnd.n, 1, dst + 3 * s->bnl.buf_cap);
+        if (s->moving)
+            halo_copy(&s->bnl, a, s->bbody, s->bnd.n, 1, dst + 4 * s->bnl.buf_cap);
     }
+}
+
+/* Force F at point x into o: o[0 .. 2] += F, o[3 .. 5] += x cross F. */
+static inline void add_force(double *o, double x, double y, double z, double fx, double fy,
+                             double fz)
+{
+    o[0] += fx;
+    o[1] += fy;
+    o[2] += fz;
+    o[3] += y * fz - z * fy;
+    o[4] += z * fx - x * fz;
+    o[5] += x * fy - y * fx;
+}
+
+/* The reaction on the moving solids to fluid particle i's boundary force
+ * (Nie et al. eq. (9) in the symmetric form, scale = m_i (p_i + p_w) /
+ * rho0^2; g NULL), or to its hydrostatic support by them (boundary_support
+ * with gravity g, scale = -m_i times its share f): boundary particle k of
+ * body b takes scale m_k g(r) (x_i - x_k), times (x_i - x_k).g / rho0 for
+ * the support, and its moment about the origin, into acc[6 b ..]. The
+ * halo's fifth row holds each boundary particle's body (-1: static). */
+static void body_reaction(const weir_sim *s, const float *bx, int64_t bc, const uint16_t *nb,
+                          int32_t m, float xi, float yi, float zi, const float *g, float scale,
+                          double *acc)
+{
+    const float *by = bx + bc, *bz = by + bc, *bm = bz + bc, *bb = bm + bc;
+    const float inv_rho0 = (float)(1.0 / s->prm.rest_density);
+    for (int32_t q = 0; q < m; q++) {
+        int32_t j = nb[q], k = (int32_t)bb[j];
+        if (k < 0)
+            continue;
+        float dx = xi - bx[j], dy = yi - by[j], dz = zi - bz[j];
+        float r = sqrtf(dx * dx + dy * dy + dz * dz);
+        if (r <= 0.0f)
+            continue;
+        float f = scale * bm[j] * kernel_grad_scale(&s->ker, r);
+        if (g)
+            f *= inv_rho0 * (dx * g[0] + dy * g[1] + dz * g[2]);
+        add_force(acc + 6 * k, bx[j], by[j], bz[j], (double)f * dx, (double)f * dy,
+                  (double)f * dz);
+    }
+}
+
+/* Sum the bricks' rows of acc (nact, nbody, 6) into out (nbody, 6), in
+ * brick order whatever the threads: a resume adds up alike. */
+static void bodies_sum(const weir_sim *s, const double *acc, double *out)
+{
+    const int64_t nb6 = 6 * (int64_t)s->bnd.nbody;
+    memset(out, 0, sizeof(double) * (size_t)nb6);
+    for (int64_t a = 0; a < s->grid.nact; a++)
+        for (int64_t k = 0; k < nb6; k++)
+            out[k] += acc[nb6 * a + k];
 }
 
 /* -(1/rho0) sum_k m_k |g(r)| (x_i - x_k)(x_i - x_k)^T g over the boundary
@@ -190,6 +245,9 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
             halo_copy(&s->nl, a, p->vel, n, 3, hu);
             if (boff[g->act_first[a]] < boff[g->act_first[a + 1]])
                 boundary_halo(s, a, bx);
+            if (s->moving)
+                memset(s->body_acc_ext + 6 * s->bnd.nbody * a, 0,
+                       sizeof(double) * 6 * (size_t)s->bnd.nbody);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float sum[6], sup[3];
@@ -207,6 +265,10 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
                 }
                 float f = p->pressure[i] * inv_pref;
                 f = f > 1.0f ? 1.0f : (f > 0.0f ? f : 0.0f);
+                if (s->moving && boff[i + 1] > boff[i] && f > 0.0f)
+                    body_reaction(s, bx, bc, bnb + boff[i], boff[i + 1] - boff[i], x[i], y[i],
+                                  z[i], grav, -(float)s->prm.mass * f,
+                                  s->body_acc_ext + 6 * s->bnd.nbody * a);
                 ax[i] = gx + c * sum[0] - kappa * sum[3] + f * sup[0];
                 ay[i] = gy + c * sum[1] - kappa * sum[4] + f * sup[1];
                 az[i] = gz + c * sum[2] - kappa * sum[5] + f * sup[2];
@@ -215,6 +277,8 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
             }
         }
     }
+    if (s->moving)
+        bodies_sum(s, s->body_acc_ext, s->body_support);
 }
 
 /* x* = x + dt (v + dt (a_ext + a_p)) */
@@ -378,6 +442,7 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
     grad_sum_fn *const grad_sum = sums->grad_sum;
     grad_wall_sum_fn *const grad_wall_sum = sums->grad_wall_sum;
     const grid_t *g = &s->grid;
+    const float m = (float)s->prm.mass;
 #pragma omp parallel num_threads(s->threads)
     {
         int t = omp_get_thread_num();
@@ -388,6 +453,9 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
             halo_copy(&s->nl, a, x, n, 3, hx);
             halo_copy(&s->nl, a, pr, n, 1, hp);
             boundary_halo(s, a, bx);
+            if (s->moving)
+                memset(s->body_acc + 6 * s->bnd.nbody * a, 0,
+                       sizeof(double) * 6 * (size_t)s->bnd.nbody);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float pi = pr[i], bsx = 0.0f, bsy = 0.0f, bsz = 0.0f;
@@ -455,9 +523,14 @@ static void pressure_accel(const weir_sim *s, weir_particles *p, const sums_t *s
                 ax[i] = -c * sum[0] + cw * (gw[0] - bsx) + extra[0];
                 ay[i] = -c * sum[1] + cw * (gw[1] - bsy) + extra[1];
                 az[i] = -c * sum[2] + cw * (gw[2] - bsz) + extra[2];
+                if (s->moving && boff[i + 1] > boff[i])
+                    body_reaction(s, bx, bc, bnb + boff[i], boff[i + 1] - boff[i], x[i], y[i],
+                                  z[i], NULL, m * cw, s->body_acc + 6 * s->bnd.nbody * a);
             }
         }
     }
+    if (s->moving)
+        bodies_sum(s, s->body_acc, s->body_force);
 }
 
 /* v += dt (a_ext + a_p); x += dt v; keep x inside the box (a safety net: the

@@ -137,6 +137,9 @@ int weir_sim_set_boundary(weir_sim *sim, weir_boundary *b);
  * and triangles go to pose, their velocities are the move over time_step,
  * and the boundary particles are sorted again (their masses move with them). */
 int weir_sim_move_bodies(weir_sim *sim, const double *pose, const double *prev);
+/* The fluid's pressure force on each moving body in the last step, into
+ * out (nbody, 6): force [N], then its moment about the origin [N m]. */
+int weir_sim_body_forces(const weir_sim *sim, double *out);
 int weir_sim_step(weir_sim *sim, weir_particles *p, weir_stats *stats);
 int weir_sim_neighbors(weir_sim *sim, weir_particles *p, int32_t *offsets,
                        int32_t *indices, int64_t capacity);

@@ -138,7 +138,7 @@ def test_install_enable_disable(blender):
         assert hasattr(bpy.ops.weir, op), op
     settings = bpy.types.Object.bl_rna.properties["weir"].fixed_type
     assert {i.identifier for i in settings.properties["role"].enum_items} \
-        == {"NONE", "DOMAIN", "FLUID", "OBSTACLE"}
+        == {"NONE", "DOMAIN", "FLUID", "OBSTACLE", "RIGID_BODY"}
     assert {"particle_radius", "time_step", "frame_start", "frame_end", "method", "viscosity",
             "surface_tension", "cache_dir", "write_particles", "write_vdb",
             "write_mesh"} <= set(settings.properties.keys())
@@ -256,6 +256,44 @@ def test_an_animated_obstacle_moves_through_the_water(bpy_scene, blender, tmp_pa
     assert manifest["status"] == "complete"
     rows = [json.loads(line) for line in (cache / "frames.jsonl").read_text().splitlines()]
     assert [r["stats"]["leaks"] for r in rows if "stats" in r] == [0, 0, 0, 0]
+
+
+@pytest.mark.slow
+def test_a_rigid_body_floats_and_playback_follows_it(bpy_scene, blender, tmp_path):
+    """A Rigid Body cube dropped onto the water: the scene gets a
+    [[rigid_body]] from the object, and at each baked frame the object sits
+    where bodies/ has it (its centre of mass, its turn)."""
+    bpy = bpy_scene
+    cache = tmp_path / "cache"
+    domain, fluid, torus = _liquid_scene(bpy, cache, frames=3)
+    bpy.data.objects.remove(torus)
+    crate = _box(bpy, "Crate", (0.35, 0.05, 0.25), (0.55, 0.25, 0.35))
+    crate.weir.role = "RIGID_BODY"
+    crate.weir.density, crate.weir.friction = 400.0, 0.3
+    bpy.context.view_layer.objects.active = domain
+    states = _bake(bpy, blender, domain)
+    assert states[-1].status == "complete", domain.weir.bake_message
+    scene = tomllib.loads((cache / "input" / "scene.toml").read_text())
+    body = scene["rigid_body"][0]
+    assert (body["name"], body["density"], body["friction"]) == ("Crate", 400.0, 0.3)
+    manifest = read_manifest(cache)
+    assert manifest["rigid_bodies"][0]["mass"] == pytest.approx(400.0 * 0.2 * 0.2 * 0.1,
+                                                                rel=1e-6)
+    np.testing.assert_allclose(manifest["rigid_bodies"][0]["centre_of_mass"],
+                               [0.45, 0.15, 0.3], atol=1e-6)
+    for frame in (1, 2, 3):
+        bpy.context.scene.frame_set(frame)
+        record = json.loads((cache / "bodies" / f"frame_{frame:04d}.json").read_text())
+        cached = record["bodies"][0]
+        np.testing.assert_allclose(list(crate.matrix_world.translation), cached["position"],
+                                   atol=1e-5)
+        w, x, y, z = cached["quaternion"]
+        np.testing.assert_allclose(list(crate.matrix_world.to_quaternion()), [w, x, y, z],
+                                   atol=1e-5)
+    assert crate.matrix_world.translation.z < 0.3  # it fell
+    bpy.context.scene.frame_set(0)  # before the bake: where it was put
+    np.testing.assert_allclose(list(crate.matrix_world.translation), [0.45, 0.15, 0.3],
+                               atol=1e-6)
 
 
 @pytest.mark.slow

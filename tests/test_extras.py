@@ -73,3 +73,19 @@ def test_the_farm_packages_are_an_extra_not_a_dependency():
     assert {name(r) for r in project["optional-dependencies"]["farm"]} == set(FARM)
     assert not {name(r) for r in project["dependencies"]} & set(FARM)
     assert all("==" in r for r in project["optional-dependencies"]["farm"])  # pinned
+
+
+def test_a_rigid_body_without_pybullet_is_one_line_naming_the_extra(write_scene, scene_dict,
+                                                                       tmp_path):
+    script = WITHOUT_FARM.replace(repr(FARM), repr(EXTRAS["bodies"][1]))
+    scene_dict["simulation"]["frames"] = 1
+    scene_dict["rigid_body"] = [{"shape": "box", "scale": [0.1, 0.1, 0.1], "density": 500.0,
+                                 "translation": [0.3, 0.2, 0.4]}]
+    out = tmp_path / "o"
+    result = subprocess.run([sys.executable, "-c", script, "bake", str(write_scene(scene_dict)),
+                             "--out", str(out), "-q"], env=weir_env(), capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr == ("weir: error: [[rigid_body]] needs pybullet: "
+                             "pip install 'weir[bodies]'\n")
+    assert not (out / "frame_0001.ply").exists()

@@ -47,6 +47,9 @@ class WEIR_PT_liquid(bpy.types.Panel):
         layout.prop(s, "role")
         if s.role == "FLUID":
             layout.prop(s, "initial_velocity")
+        if s.role == "RIGID_BODY":
+            for name in ("density", "friction", "restitution", "initial_velocity"):
+                layout.prop(s, name)
         if s.role != "DOMAIN":
             return
         layout.menu("WEIR_MT_presets", text=s.material_preset or "Presets", icon="PRESET")

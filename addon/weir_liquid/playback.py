@@ -4,14 +4,17 @@ Per domain D the cache objects are ``D.particles`` (a mesh of points with
 ``velocity``, ``density`` and ``pressure`` attributes, rendered as spheres of
 the particle radius by a Mesh to Points modifier), ``D.surface`` (the baked
 surface mesh) and ``D.volume`` (a Volume object reading the frame's .vdb).
+Rigid Body objects are moved to where the frame's ``bodies/`` file has them.
 Blender frame ``frame_start + k - 1`` shows cache frame k. Bulk data goes
 through ``foreach_set``.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import bpy
+import mathutils
 import numpy as np
 from bpy.app.handlers import persistent
 
@@ -192,7 +195,36 @@ def load_frame(scene: bpy.types.Scene, domain: bpy.types.Object) -> dict[str, bp
             except CacheError as e:
                 domain.weir.bake_message = str(e)
     _hide(domain, [k for k in SUFFIXES if k not in shown])
+    place_bodies(scene, folder, manifest, files)
     return shown
+
+
+def place_bodies(scene: bpy.types.Scene, folder: Path, manifest: dict | None,
+                 files: dict[str, str]) -> None:
+    """Each Rigid Body object where the cache's frame has it: its pose when
+    the scene was exported, moved by the body's turn R and its centre of
+    mass c from c0 (x -> R (x - c0) + c, in metres); at that pose again
+    outside the baked frames."""
+    rest_of = {b["name"]: b["centre_of_mass"] for b in (manifest or {}).get("rigid_bodies", [])}
+    moves = {}
+    if "bodies" in files and (folder / files["bodies"]).is_file():
+        try:
+            moves = {b["name"]: b for b in json.loads((folder / files["bodies"]).read_text())
+                     ["bodies"]}
+        except (OSError, ValueError, KeyError):
+            moves = {}
+    unit = scene.unit_settings.scale_length
+    for obj in (o for o in scene.objects if o.weir.role == "RIGID_BODY"):
+        if "weir_rest_matrix" not in obj or obj.name not in rest_of:
+            continue
+        start = np.array(obj["weir_rest_matrix"], dtype=np.float64).reshape(4, 4)
+        move = np.eye(4)
+        if obj.name in moves:
+            w, x, y, z = moves[obj.name]["quaternion"]
+            turn = np.array(mathutils.Quaternion((w, x, y, z)).to_matrix())
+            c0, c = np.asarray(rest_of[obj.name]), np.asarray(moves[obj.name]["position"])
+            move[:3, :3], move[:3, 3] = turn, (c - turn @ c0) / unit
+        obj.matrix_world = mathutils.Matrix((move @ start).tolist())
 
 
 @persistent

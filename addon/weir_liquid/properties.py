@@ -14,7 +14,8 @@ ROLES = [
     ("NONE", "None", "Not part of the liquid simulation"),
     ("DOMAIN", "Domain", "The container box: its bounds are the object's bounds"),
     ("FLUID", "Fluid", "A closed mesh filled with liquid at rest"),
-    ("OBSTACLE", "Obstacle", "A static solid of any shape"),
+    ("OBSTACLE", "Obstacle", "A solid of any shape, static or animated"),
+    ("RIGID_BODY", "Rigid Body", "A closed solid that the liquid pushes: floats or sinks"),
 ]
 METHODS = [(m.name, m.label, m.description) for m in methods.METHODS]
 
@@ -34,6 +35,13 @@ class WeirSettings(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLES, default="NONE", update=_role_changed)
     initial_velocity: FloatVectorProperty(name="Initial Velocity", subtype="VELOCITY",
                                           unit="VELOCITY", size=3)
+
+    density: FloatProperty(name="Density", default=500.0, min=1.0, soft_max=20000.0,
+                           description="Of a rigid body's solid, kg/m^3 (water: 1000)")
+    friction: FloatProperty(name="Friction", default=0.5, min=0.0, max=10.0,
+                            description="Of a rigid body's contacts with other solids")
+    restitution: FloatProperty(name="Restitution", default=0.1, min=0.0, max=1.0,
+                               description="Of a rigid body's contacts: 0 no bounce, 1 all")
 
     particle_radius: FloatProperty(name="Particle Radius", default=0.025, min=1e-4,
                                    soft_max=0.2, precision=4, unit="LENGTH",

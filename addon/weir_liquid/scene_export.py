@@ -110,6 +110,11 @@ def domain_bounds(domain: bpy.types.Object, unit: float) -> tuple[list[float], l
     return world.min(axis=0).round(9).tolist(), world.max(axis=0).round(9).tolist()
 
 
+def _role(obj: bpy.types.Object) -> str:
+    """How messages name an object's role: "Fluid", "Rigid Body"."""
+    return obj.weir.role.replace("_", " ").title()
+
+
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
@@ -146,12 +151,13 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
     """
     fluids = objects_with_role(scene, "FLUID")
     obstacles = objects_with_role(scene, "OBSTACLE")
+    bodies = objects_with_role(scene, "RIGID_BODY")
     if not fluids:
         raise ExportError("no Fluid object: mark a closed mesh as Fluid in the Weir Liquid "
                           "panel (Physics tab)")
-    for obj in fluids + obstacles:
+    for obj in fluids + obstacles + bodies:
         if obj.type != "MESH":
-            raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} is a "
+            raise ExportError(f"{_role(obj)} object {obj.name!r} is a "
                               f"{obj.type.lower()}, not a mesh: convert it to a mesh")
     tables = scene_tables(scene, domain)
     folder = cache_dir(domain) / INPUT_DIR
@@ -164,30 +170,38 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
     zero = s.frame_start - 1
     motion = {obj.name: obstacle_keyframes(scene, obj, zero, s.frame_end, fps, unit)
               for obj in obstacles}
-    entries = {"fluid_mesh": [], "obstacle": []}
+    entries = {"fluid_mesh": [], "obstacle": [], "rigid_body": []}
     current = scene.frame_current
     scene.frame_set(zero)
     try:
         depsgraph = bpy.context.evaluated_depsgraph_get()
-        for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles)):
+        for obj in bodies:  # playback places them from here (playback.place_bodies)
+            obj["weir_rest_matrix"] = [v for row in obj.matrix_world for v in row]
+        for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles),
+                              ("rigid_body", bodies)):
             for obj in objects:
                 name = f"{kind}_{_safe(obj.name)}.obj"
                 vertices, faces = world_triangles(obj, depsgraph, unit)
                 if not len(faces):
-                    raise ExportError(f"{obj.weir.role.title()} object {obj.name!r} has no "
+                    raise ExportError(f"{_role(obj)} object {obj.name!r} has no "
                                       "faces")
                 write_obj(folder / name, vertices, faces)
                 entry = {"mesh": name}
-                if kind == "fluid_mesh":
+                if kind != "obstacle":
                     entry["velocity"] = [single(v * unit) for v in obj.weir.initial_velocity]
-                elif motion[obj.name]:
+                if kind == "rigid_body":
+                    entry.update(name=obj.name, density=single(obj.weir.density),
+                                 friction=single(obj.weir.friction),
+                                 restitution=single(obj.weir.restitution))
+                elif kind == "obstacle" and motion[obj.name]:
                     entry["keyframe"] = motion[obj.name]
                 entries[kind].append(entry)
     finally:
         scene.frame_set(current)
     tables["fluid_mesh"] = entries["fluid_mesh"]
-    if entries["obstacle"]:
-        tables["obstacle"] = entries["obstacle"]
+    for kind in ("obstacle", "rigid_body"):
+        if entries[kind]:
+            tables[kind] = entries[kind]
     path = folder / SCENE_FILE
     temporary = path.with_name(f".{path.name}.tmp")
     temporary.write_text(f"# Written by the Weir Liquid add-on from {domain.name!r}\n\n"

@@ -199,12 +199,12 @@ def _gigabytes(n: int) -> str:
 
 def _solver(scene: Scene, solids: Solids, positions, velocities, ids=None):
     core = import_core()
-    boundary = solids.boundary() if scene.obstacles else None
-    surface = solids.surface() if scene.obstacles else None
+    boundary = solids.boundary() if scene.solids else None
+    surface = solids.surface() if scene.solids else None
     try:
         solver = core.Solver(solver_params(scene), positions, velocities, ids=ids,
                              boundary=boundary, surface=surface,
-                             bodies=solids.bodies() if scene.obstacles else None)
+                             bodies=solids.bodies() if scene.solids else None)
     except WeirError as e:
         raise SimulationError(f"cannot create the solver: {e}") from e
     if boundary is not None and solver.params.method == "nie":

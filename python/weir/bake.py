@@ -17,6 +17,7 @@ the statistics ``weir.stats``, what it prints ``weir.progress``.
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import signal
 import threading
@@ -29,9 +30,10 @@ from typing import Any, Iterator
 import numpy as np
 
 from . import __version__, assemble, folder, manifest, motion, solids, state
+from .atomic import write_atomic
 from .clock import duration, now
 from .errors import SimulationError, WeirError
-from .export import FRAME_NAME, ExportSettings, export_arrays, mesh_name, vdb_name
+from .export import BODIES_DIR, FRAME_NAME, ExportSettings, export_arrays, mesh_name, vdb_name
 from .lock import folder_lock
 from .ply import particle_vertices, write_ply
 from .progress import Progress, SetupProgress, counted
@@ -256,6 +258,16 @@ class _Bake:
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
         self.inside = obstacles.inside if obstacles is not None else None
         self.motions = obstacles.motions if obstacles is not None else []
+        self.world = None  # Bullet's, for the rigid bodies (weir.rigid)
+        self.forces: list[np.ndarray] = []  # the fluid's on them, every step
+        if scene.rigid_bodies:
+            from .rigid import World
+
+            p = scene.simulation
+            self.world = World(obstacles.rigid, obstacles.statics,
+                               (scene.container.min, scene.container.max), p.gravity,
+                               scene.step_time, p.particle_radius)
+            self.obstacles = obstacles
         self.carved = obstacles.carved if obstacles is not None else 0
         self.threads_used: int | None = None
         self.log = manifest.FrameLog(out)
@@ -273,6 +285,13 @@ class _Bake:
         frames are baked again."""
         self.first = snapshot.frame + 1
         self.steps = snapshot.steps
+        if self.world is not None:  # Bullet again from its start, with the same forces
+            if snapshot.body_forces is None or len(snapshot.body_forces) != snapshot.steps:
+                raise WeirError(f"cannot resume: the state in {self.out} does not hold the "
+                                "fluid's forces on the rigid bodies; bake again without --resume")
+            self.forces = list(snapshot.body_forces)
+            for k in range(self.steps):
+                self.world.step(self.forces[k - 1] if k else np.zeros_like(self.forces[0]))
         kept = [r for r in manifest.frame_records(record) if r["frame"] <= snapshot.frame]
         if [r["frame"] for r in kept] != list(range(1, snapshot.frame + 1)) or any(
                 r["stats"] is None for r in kept):
@@ -341,7 +360,7 @@ class _Bake:
         start = time.perf_counter()
         records = []
         crossed = None
-        dt = self.scene.simulation.time_step
+        dt = self.scene.step_time
         if self.inside:
             crossed = np.zeros(self.solver.n, dtype=bool)
             before = self._positions_by_id()
@@ -380,9 +399,11 @@ class _Bake:
 
     def _save_state(self, frame: int) -> None:
         s = self.solver
+        forces = np.array(self.forces) if self.world is not None else None
         state.save(self.out, state.Snapshot(
             frame=frame, steps=self.steps, pos=s.pos, vel=s.vel, density=s.density,
-            pressure=s.pressure, ids=s.ids, scene_hash=self.hash, threads=self.scene.simulation.threads))
+            pressure=s.pressure, ids=s.ids, scene_hash=self.hash,
+            threads=self.scene.simulation.threads, body_forces=forces))
 
     def _positions_by_id(self) -> np.ndarray:
         """(n, 3) positions in id order (ids are 0 .. n-1)."""
@@ -391,13 +412,14 @@ class _Bake:
         return out
 
     def _step(self, frame: int):
-        dt = self.scene.simulation.time_step
+        dt = self.scene.step_time
         self.steps += 1
         try:
-            if self.motions:  # the animated obstacles where this step ends (weir.motion)
-                self.solver.move_bodies(motion.poses(self.motions, self.steps * dt),
-                                        motion.poses(self.motions, (self.steps - 1) * dt))
+            if self.motions or self.world is not None:
+                self._move_bodies(dt)
             st = self.solver.step()
+            if self.world is not None:
+                self.forces.append(self.solver.body_forces()[len(self.motions):])
         except WeirError as e:
             raise SimulationError(f"the solver failed at frame {frame} (step {self.steps}): "
                                   f"{e}") from e
@@ -408,6 +430,23 @@ class _Bake:
         if not math.isfinite(st.max_speed) or st.max_speed > self.limit:
             raise SimulationError(self._blow_up_message(frame, st.max_speed))
         return st
+
+    def _move_bodies(self, dt: float) -> None:
+        """The moving solids where this step ends and where it starts: the
+        animated obstacles from their keyframes (weir.motion), then the
+        rigid bodies, which Bullet moves by the fluid's force of the step
+        before (weir.rigid)."""
+        end, start = self.steps * dt, (self.steps - 1) * dt
+        pose, prev = motion.poses(self.motions, end), motion.poses(self.motions, start)
+        if self.world is not None:
+            before = self.world.poses()
+            self.world.step(self.forces[-1] if self.forces
+                            else np.zeros((len(self.world.ids), 6)))
+            after = self.world.poses()
+            self.obstacles.record_rigid(self.steps - 1, before)
+            self.obstacles.record_rigid(self.steps, after)
+            pose, prev = np.concatenate([pose, after]), np.concatenate([prev, before])
+        self.solver.move_bodies(pose, prev)
 
     def _blow_up_message(self, frame: int, speed: float) -> str:
         """The blow-up and the advice that fits its cause: fluid that starts
@@ -452,6 +491,15 @@ class _Bake:
         if self.export.any:
             written.update(export_arrays(self.out, frame, s.positions(), s.velocities(),
                                          s.density, s.ids, self.export))
+        if self.world is not None:
+            name = f"{BODIES_DIR}/{FRAME_NAME.format(frame).replace('.ply', '.json')}"
+            bodies = self.world.state([b.name for b in self.scene.rigid_bodies])
+            try:
+                (self.out / BODIES_DIR).mkdir(exist_ok=True)
+                write_atomic(self.out / name, json.dumps({"bodies": bodies}, indent=1).encode())
+            except OSError as e:
+                raise WeirError(f"cannot write {self.out / name}: {e.strerror or e}") from e
+            written["bodies"] = name
         return written
 
     def _finish(self, status: str, frame: int) -> BakeResult:
@@ -501,6 +549,8 @@ class _Bake:
             "threads": scene.simulation.threads,
             "state_every": scene.output.state_every,
             "resumed": self.resumed,
+            **({} if self.world is None else {"rigid_bodies": self.world.summary(
+                [b.name for b in scene.rigid_bodies])}),
         }
 
 

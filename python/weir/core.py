@@ -399,6 +399,16 @@ class Solver:
             self._sim, _ptr("double *", "pose", mats[0], np.float64, (self.nbody, 12), False),
             _ptr("double *", "prev", mats[1], np.float64, (self.nbody, 12), False)))
 
+    def body_forces(self) -> np.ndarray:
+        """(nbody, 6): the fluid's pressure force on each moving body in the
+        last step (N), then its moment about the origin (N m); the reaction
+        to the boundary force on the fluid (pcisph.c)."""
+        out = np.zeros((self.nbody, 6))
+        if self.nbody:
+            _check(lib.weir_sim_body_forces(
+                self._sim, _ptr("double *", "body_forces", out, np.float64, (self.nbody, 6))))
+        return out
+
     @property
     def boundary_vel(self) -> np.ndarray:
         """(3, nb) boundary particle velocities in m/s over the last move (read-only)."""

@@ -35,6 +35,8 @@ from .extras import needs_extra
 from .lock import folder_lock
 
 FRAME_NAME = "frame_{:04d}.ply"
+#: The rigid bodies' states per frame (weir.rigid), frame_NNNN.json.
+BODIES_DIR = "bodies"
 VDB_DIR = "vdb"
 MESH_DIR = "mesh"
 MESH_FORMATS = ("ply", "obj")

@@ -2,8 +2,9 @@
 clear error when a command needs a package that is not installed.
 
 ``farm`` (dask, distributed, and bokeh and pandas for the Dask dashboard)
-serves ``weir wedge`` and ``weir export --scheduler``; everything else needs
-only the base install. ``pyproject.toml`` pins the versions.
+serves ``weir wedge`` and ``weir export --scheduler``; ``bodies`` (pybullet)
+a scene's ``[[rigid_body]]`` tables; everything else needs only the base
+install. ``pyproject.toml`` pins the versions.
 """
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from typing import Iterator
 from .errors import WeirError
 
 #: Extra -> (the name of what it brings, its top-level modules).
-EXTRAS = {"farm": ("Dask", ("dask", "distributed", "bokeh", "pandas"))}
+EXTRAS = {"farm": ("Dask", ("dask", "distributed", "bokeh", "pandas")),
+          "bodies": ("pybullet", ("pybullet", "pybullet_utils"))}
 
 
 class MissingExtra(WeirError):

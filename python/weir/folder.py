@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import manifest, state
 from .errors import WeirError
-from .export import MESH_DIR, VDB_DIR
+from .export import BODIES_DIR, MESH_DIR, VDB_DIR
 from .scene import Scene
 
 # What a bake writes, relative to its folder: the names an earlier bake's
@@ -20,11 +20,12 @@ from .scene import Scene
 # unless that manifest lists them. Temporary files are ``.NAME.tmp``
 # (weir.atomic).
 _OURS = re.compile(r"(?:(?:vdb|mesh)/)?\.?frame_\d{4,}\.(?:ply|vdb|obj)(?:\.tmp)?|"
+                   r"bodies/\.?frame_\d{4,}\.json(?:\.tmp)?|"
                    r"\.?(?:manifest\.json|frames\.jsonl)(?:\.tmp)?|"
                    r"state/\.?state_\d{4,}\.npz(?:\.tmp)?")
 
 
-_OUR_FOLDERS = (state.STATE_DIR, VDB_DIR, MESH_DIR)
+_OUR_FOLDERS = (state.STATE_DIR, VDB_DIR, MESH_DIR, BODIES_DIR)
 
 
 #: The longest name a bake writes inside its folder (``state/.state_NNNNNNN.npz.tmp``,
@@ -104,11 +105,12 @@ def _present(out: Path, scene: Scene) -> list[str]:
     o = scene.output
     return [n for n in _names(out) if _OURS.fullmatch(n)
             and (o.vdb or not n.startswith(f"{VDB_DIR}/"))
-            and (o.mesh or not n.startswith(f"{MESH_DIR}/"))]
+            and (o.mesh or not n.startswith(f"{MESH_DIR}/"))
+            and (scene.rigid_bodies or not n.startswith(f"{BODIES_DIR}/"))]
 
 
 def _names(out: Path) -> list[str]:
-    """The files in ``out`` and in its state/, vdb/ and mesh/, relative."""
+    """The files in ``out`` and in its state/, vdb/, mesh/ and bodies/, relative."""
     names = [p.name for p in out.iterdir() if p.is_file()]
     for folder in _OUR_FOLDERS:
         if (out / folder).is_dir():

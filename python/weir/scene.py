@@ -32,7 +32,8 @@ from .schema import fail as _fail
 from .schema import label as _label
 from .schema import show as _show
 from .tables import (REPLACED_KEYS, TABLES, Container, Fluid, FluidBox, FluidMesh, Keyframe,
-                     Obstacle, Output, Simulation, Table, fill_lattice, lattice_shape)
+                     Obstacle, Output, RigidBody, Simulation, Table, fill_lattice,
+                     lattice_shape)
 from .shapes import SHAPES
 
 #: The top-level key of the ``[resolution.NAME]`` tables.
@@ -50,6 +51,9 @@ class Scene:
     fluid_boxes : tuple of FluidBox
         They do not overlap and lie inside the container.
     obstacles : tuple of Obstacle
+    rigid_bodies : tuple of RigidBody
+        Solids moved by the liquid (``weir.rigid``), after the obstacles in
+        ``solids``.
     fluid_meshes : tuple of FluidMesh
         Inside the container, overlapping neither each other nor a box; the
         boxes and meshes hold at least one particle.
@@ -70,10 +74,16 @@ class Scene:
     obstacles: tuple[Obstacle, ...]
     output: Output
     fluid_meshes: tuple[FluidMesh, ...] = ()
+    rigid_bodies: tuple[RigidBody, ...] = ()
     path: Path | None = None
     source: str = ""
     resolutions: dict[str, dict[str, Any]] = field(default_factory=dict, hash=False)
     resolution: str | None = None
+
+    @property
+    def solids(self) -> tuple[Obstacle, ...]:
+        """Every solid: the obstacles, then the rigid bodies."""
+        return tuple(self.obstacles) + tuple(self.rigid_bodies)
 
     @property
     def spacing(self) -> float:
@@ -107,7 +117,7 @@ class Scene:
     def input_files(self) -> list[str]:
         """The files the scene reads (fluid and obstacle meshes), resolved."""
         return sorted({str(m.mesh) for m in self.fluid_meshes}
-                      | {str(o.mesh) for o in self.obstacles if o.mesh})
+                      | {str(o.mesh) for o in self.solids if o.mesh})
 
     def mesh_fills(self) -> list[np.ndarray]:
         """Lattice indices (n_i, 3) of each fluid mesh's particles (``weir.fill``),
@@ -161,7 +171,9 @@ class Scene:
 
 def _asdict(table: Any) -> dict[str, Any]:
     out = {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
-    if isinstance(table, Obstacle):  # an animated one's place is its keyframes'
+    if isinstance(table, RigidBody):
+        del out["keyframe"]
+    elif isinstance(table, Obstacle):  # an animated one's place is its keyframes'
         if table.moving:
             del out["translation"], out["rotation"]
         else:
@@ -219,6 +231,8 @@ def parse_scene(data: dict[str, Any], path: Path | None = None, source: str = ""
     resolutions = _parse_resolutions(data.get(RESOLUTION), path)
     scene = Scene(**sections, path=path, source=source, resolutions=resolutions)
     scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path),
+                                rigid_bodies=_resolve_meshes(scene.rigid_bodies, path,
+                                                             "rigid_body"),
                                 fluid_meshes=_resolve_fluid_meshes(scene.fluid_meshes, path))
     for check in SCENE_CHECKS:
         check(scene)
@@ -320,11 +334,14 @@ def _parse_section(name: str, table: Table, value: Any, path: Path | None):
     return schema.parse_table(value, table.cls, _label(name), path, REPLACED_KEYS)
 
 
-def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple[Obstacle, ...]:
+def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None,
+                    table: str = "obstacle") -> tuple[Obstacle, ...]:
     base = path.parent if path is not None else Path.cwd()
     resolved = []
     for i, obstacle in enumerate(obstacles, 1):
-        label = _label("obstacle", i)
+        label = _label(table, i)
+        if isinstance(obstacle, RigidBody):
+            obstacle = _rigid(obstacle, label, path, i)
         if obstacle.mesh is not None and obstacle.shape is not None:
             _fail(path, f"{label} has both mesh = {_show(obstacle.mesh)} and shape = "
                   f"{_show(obstacle.shape)}: give one of them")
@@ -338,6 +355,17 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None) -> tuple
         mesh = _mesh_file(path, label, base, obstacle.mesh)
         resolved.append(dataclasses.replace(obstacle, mesh=str(mesh)))
     return tuple(resolved)
+
+
+def _rigid(body: RigidBody, label: str, path: Path | None, index: int) -> RigidBody:
+    """A rigid body with one of density and mass, no keyframes, and a name."""
+    if body.keyframe:
+        _fail(path, f"{label} has keyframes: a rigid body moves as the liquid and its "
+              "contacts push it; animate an [[obstacle]] instead")
+    if (body.density > 0.0) == (body.mass > 0.0):
+        _fail(path, f"{label} needs one of density (kg/m^3) and mass (kg), "
+              f"got {'both' if body.density > 0.0 else 'neither'}")
+    return body if body.name else dataclasses.replace(body, name=f"rigid_body_{index}")
 
 
 def _keyframes(obstacle: Obstacle, label: str, path: Path | None) -> Obstacle:

@@ -98,6 +98,8 @@ class Solids:
         self._meshes: list | None = None
         self._inside: Inside | None = None
         self._nearest: dict[int, _ClosestPoints] = {}
+        self.rigid_poses: dict[int, list] = {}
+        self._dt = float(scene.step_time)
         #: Fluid particles the last ``carve`` left out.
         self.carved = 0
 
@@ -105,36 +107,57 @@ class Solids:
     def meshes(self) -> list:
         """The obstacles' surfaces in world coordinates (loaded once)."""
         if self._meshes is None:
-            self._meshes = [load_mesh(o, self.dir) for o in self.scene.obstacles]
+            self._meshes = [load_mesh(o, self.dir) for o in self.scene.solids]
         return self._meshes
 
     @property
     def inside(self) -> Inside | None:
         """The inside test of the union of the obstacles, None without any;
         an animated one's at its pose at the time given."""
-        if self._inside is None and self.scene.obstacles:
+        if self._inside is None and self.scene.solids:
             motions = self.motions
+            body = self.body_of
             self._inside = Inside(self.meshes, faces=[
-                self._reachable(m.triangles_center, m.face_normals) for m in self.meshes],
-                motion=[motions[self.body_of[i]].pose if self._moves(i) else None
+                self._reachable(m.triangles_center, m.face_normals, self._rigid(i))
+                for i, m in enumerate(self.meshes)],
+                motion=[None if not self._moves(i) else motions[body[i]].pose
+                        if not self._rigid(i) else self._rigid_pose(body[i] - len(motions))
                         for i in range(len(self.meshes))])
         return self._inside
 
+    def _rigid_pose(self, k: int):
+        """Rigid body k's move from t = 0 at a time, as the bake last
+        recorded it for the step that ends then (``record_rigid``)."""
+        def pose(time: float) -> tuple[np.ndarray, np.ndarray]:
+            step = int(round(time / self._dt))
+            if step == 0 and step not in self.rigid_poses:  # where they start
+                return np.eye(3), np.zeros(3)
+            return self.rigid_poses[step][k]
+        return pose
+
+    def record_rigid(self, step: int, poses: np.ndarray) -> None:
+        """Keep the rigid bodies' poses (nrigid, 3, 4) after ``step`` steps
+        for the inside test; only the last two steps are kept."""
+        self.rigid_poses = {s: p for s, p in self.rigid_poses.items() if s >= step - 1}
+        self.rigid_poses[step] = [(p[:, :3], p[:, 3]) for p in poses]
+
     def _moves(self, index: int) -> bool:
-        return self.scene.obstacles[index].moving
+        return self.scene.solids[index].moving
 
     @property
     def body_of(self) -> dict[int, int]:
         """Obstacle index -> body number (0, 1, ...) of the animated ones."""
-        moving = [i for i in range(len(self.scene.obstacles)) if self._moves(i)]
+        moving = [i for i in range(len(self.scene.solids)) if self._moves(i)]
         return {i: k for k, i in enumerate(moving)}
 
     @property
     def motions(self) -> list:
-        """The ``weir.motion.Motion`` of each body (``body_of``)."""
+        """The ``weir.motion.Motion`` of each animated obstacle: the first
+        bodies (``body_of``); the rigid bodies follow them."""
         from .motion import Motion
 
-        return [Motion(self.scene.obstacles[i].keyframe) for i in self.body_of]
+        return [Motion(self.scene.solids[i].keyframe) for i in self.body_of
+                if not self._rigid(i)]
 
     def bodies(self) -> tuple[np.ndarray, np.ndarray] | None:
         """For ``weir.core.Solver``: the body each boundary particle and each
@@ -143,7 +166,7 @@ class Solids:
         body = self.body_of
         if not body:
             return None
-        of = [body.get(i, -1) for i in range(len(self.scene.obstacles))]
+        of = [body.get(i, -1) for i in range(len(self.scene.solids))]
         return (np.repeat(of, self.counts).astype(np.int32),
                 np.repeat(of, self.tri_counts).astype(np.int32))
 
@@ -153,16 +176,34 @@ class Solids:
         if index not in self._nearest:
             mesh = self.meshes[index]
             self._nearest[index] = _ClosestPoints(
-                mesh, self.r, self._reachable(mesh.triangles_center, mesh.face_normals))
+                mesh, self.r, self._reachable(mesh.triangles_center, mesh.face_normals,
+                                              self._rigid(index)))
         return self._nearest[index]
 
     def name(self, index: int) -> str:
-        """How messages name obstacle ``index`` (0-based)."""
+        """How messages name solid ``index`` (0-based, in ``Scene.solids``)."""
         where = f"{self.scene.path}: " if self.scene.path else ""
-        return f"{where}[[obstacle]] #{index + 1} ({self._what(index)})"
+        table, number = "obstacle", index + 1
+        if index >= len(self.scene.obstacles):
+            table, number = "rigid_body", index + 1 - len(self.scene.obstacles)
+        return f"{where}[[{table}]] #{number} ({self._what(index)})"
+
+    def _rigid(self, index: int) -> bool:
+        return index >= len(self.scene.obstacles)
+
+    @property
+    def rigid(self) -> list[tuple[Any, Any]]:
+        """Each rigid body and its mesh at t = 0, for ``weir.rigid.World``."""
+        n = len(self.scene.obstacles)
+        return list(zip(self.scene.rigid_bodies, self.meshes[n:]))
+
+    @property
+    def statics(self) -> list:
+        """The meshes of the static obstacles."""
+        return [m for i, m in enumerate(self.meshes) if not self._moves(i)]
 
     def _what(self, index: int) -> str:
-        o = self.scene.obstacles[index]
+        o = self.scene.solids[index]
         return f"shape {o.shape!r}" if getattr(o, "shape", None) else f"mesh {str(o.mesh)!r}"
 
     def boundary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -184,9 +225,9 @@ class Solids:
             holes in its sampling wider than the fluid spacing.
         """
         parts = []
-        for i in range(len(self.scene.obstacles)):
+        for i in range(len(self.scene.solids)):
             if self.say is not None:
-                self.say(f"weir: obstacle {i + 1}/{len(self.scene.obstacles)} "
+                self.say(f"weir: obstacle {i + 1}/{len(self.scene.solids)} "
                          f"({self._what(i)}): boundary particles")
             parts.append(self._prepared(i))
         self.counts = [len(p[0]) for p in parts]
@@ -214,7 +255,7 @@ class Solids:
         return tuple(np.concatenate(a) for a in zip(*parts))
 
     def _prepared(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        obstacle = self.scene.obstacles[index]
+        obstacle = self.scene.solids[index]
         s = self.scene.boundary_spacing(obstacle)
         raw, normals = sample_obstacle(obstacle, self.dir, s)
         points, normals, _ = self._on_reachable_faces(index, raw, normals)
@@ -286,7 +327,7 @@ class Solids:
         others that lie on the edge of a reachable face, with its normal: the
         samples along the foot of a solid standing on the floor; and which
         of the given ones they are."""
-        keep = self._reachable(points, normals)
+        keep = self._reachable(points, normals, self._rigid(index))
         if keep.all() or not keep.any():
             return points[keep], normals[keep], keep
         rest = np.flatnonzero(~keep)
@@ -298,12 +339,16 @@ class Solids:
         keep &= np.all((points >= self.lo - self.tol) & (points <= self.hi + self.tol), axis=1)
         return points[keep], normals[keep], keep
 
-    def _reachable(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def _reachable(self, points: np.ndarray, normals: np.ndarray,
+                   every: bool = False) -> np.ndarray:
         """Samples inside the container and not facing a wall across less than
         2r (at its pose at t = 0, for an animated solid: one that slides along
-        a wall keeps that face against it)."""
+        a wall keeps that face against it); ``every``: all inside (a rigid
+        body lifts off the wall it starts on)."""
         t, gap = self.tol, 2.0 * self.r
         inside = np.all((points >= self.lo - t) & (points <= self.hi + t), axis=1)
+        if every:
+            return inside
         against = ((points - self.lo < gap) & (normals < -0.5)) | (
             (self.hi - points < gap) & (normals > 0.5))
         return inside & ~np.any(against, axis=1)
@@ -408,7 +453,7 @@ class Solids:
         worst = float(gap.max())
         if worst > MAX_HOLE * d:
             x, y, z = probe[keep][int(np.argmax(gap))]
-            mode = getattr(self.scene.obstacles[index], "sampling", "even")
+            mode = getattr(self.scene.solids[index], "sampling", "even")
             raise SolidError(
                 f"{self.name(index)}: its {mode!r} sampling leaves the surface point "
                 f"({x:.3g}, {y:.3g}, {z:.3g}) m {worst:.3g} m from the nearest boundary "
@@ -433,7 +478,7 @@ class Solids:
         from scipy.spatial import cKDTree
 
         keep = np.ones(len(positions), dtype=bool)
-        if not self.scene.obstacles:
+        if not self.scene.solids:
             return keep
         keep &= ~self.inside.contains(positions)
         for index, mesh in enumerate(self.meshes):

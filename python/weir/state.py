@@ -35,7 +35,7 @@ _ARRAYS = ("pos", "vel", "density", "pressure", "ids")
 _FREE_KEYS = {"output": None, "resolution": None, "simulation": ("frames", "threads")}
 # Tables added to the scene format later: left out when empty, so that bakes
 # made before them still resume.
-_LATER_TABLES = ("fluid_mesh",)
+_LATER_TABLES = ("fluid_mesh", "rigid_body")
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,9 @@ class Snapshot:
     scene_hash : str
     threads : int
         ``[simulation] threads`` of the bake.
+    body_forces : (steps, nrigid, 6) float64 array, optional
+        The fluid's force and moment on each rigid body in every step so far
+        (``weir.rigid``: a resume replays them through Bullet).
     """
 
     frame: int
@@ -68,6 +71,7 @@ class Snapshot:
     ids: np.ndarray
     scene_hash: str
     threads: int
+    body_forces: np.ndarray | None = None
 
 
 def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
@@ -145,8 +149,9 @@ def save(out: Path, snapshot: Snapshot) -> Path:
     meta = {"frame": snapshot.frame, "steps": snapshot.steps,
             "scene_hash": snapshot.scene_hash, "threads": snapshot.threads}
     text = json.dumps(meta, allow_nan=False).encode("utf-8")
+    extra = {} if snapshot.body_forces is None else {"body_forces": snapshot.body_forces}
     np.savez(buffer, meta=np.frombuffer(text, np.uint8),
-             **{name: getattr(snapshot, name) for name in _ARRAYS})
+             **{name: getattr(snapshot, name) for name in _ARRAYS}, **extra)
     try:
         folder.mkdir(exist_ok=True)
         write_atomic(path, buffer.getvalue())
@@ -188,6 +193,8 @@ def load(path: Path) -> Snapshot:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(data["meta"].tobytes().decode("utf-8"))
             arrays = {name: np.ascontiguousarray(data[name]) for name in _ARRAYS}
+            if "body_forces" in data.files:
+                arrays["body_forces"] = np.ascontiguousarray(data["body_forces"])
     except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
         raise WeirError(f"cannot read the resume state {path}: {e}") from e
     return Snapshot(frame=meta["frame"], steps=meta["steps"],

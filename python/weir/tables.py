@@ -277,6 +277,40 @@ class Obstacle(Placement):
         return len(self.keyframe) > 0
 
 
+@dataclass(frozen=True, kw_only=True)
+class RigidBody(Obstacle):
+    """``[[rigid_body]]``: a solid that the liquid pushes, and that pushes it
+    (``weir.rigid``). Placed and sampled as an obstacle; its motion comes
+    from Bullet, so it has no keyframes.
+
+    Attributes
+    ----------
+    name : str
+        Its name in ``bodies/frame_NNNN.json`` (default ``rigid_body_N``).
+    density : float
+        kg/m^3 of the solid; or
+    mass : float
+        kg; give one of them.
+    velocity, angular_velocity : tuple of 3 float
+        At t = 0, m/s and rad/s.
+    friction, restitution : float
+        Of its contacts with other solids and the container (Bullet's).
+    """
+
+    name: str = schema.key(schema.string, "")
+    density: float = schema.key(schema.number, 0.0, schema.zero_or_within(1.0, 1e5, "kg/m^3"))
+    mass: float = schema.key(schema.number, 0.0, schema.zero_or_within(1e-9, 1e9, "kg"))
+    velocity: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), SPEED)
+    angular_velocity: tuple[float, float, float] = schema.key(
+        schema.vec3, (0.0, 0.0, 0.0), schema.each_within(1000.0, "rad/s"))
+    friction: float = schema.key(schema.number, 0.5, schema.within(0.0, 10.0))
+    restitution: float = schema.key(schema.number, 0.1, schema.closed_interval(0, 1))
+
+    @property
+    def moving(self) -> bool:
+        return True
+
+
 @dataclass(frozen=True)
 class Output:
     """``[output]``: what a bake writes.
@@ -322,6 +356,7 @@ TABLES: dict[str, Table] = {
     "fluid_box": Table(FluidBox, "fluid_boxes", array=True),
     "fluid_mesh": Table(FluidMesh, "fluid_meshes", array=True),
     "obstacle": Table(Obstacle, "obstacles", array=True),
+    "rigid_body": Table(RigidBody, "rigid_bodies", array=True),
     "output": Table(Output, "output"),
 }
 
