@@ -122,3 +122,20 @@ def test_a_rigid_body_needs_a_mass_and_no_keyframes(tmp_path, keys, message):
     with pytest.raises(SceneError) as e:
         load_scene(path)
     assert "[[rigid_body]] #1" in str(e.value) and message in str(e.value)
+
+
+def test_an_open_mesh_cannot_be_a_rigid_body(tmp_path):
+    import trimesh
+
+    from weir.errors import WeirError
+
+    cup = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    cup.update_faces(cup.face_normals[:, 2] < 0.5)  # no lid
+    cup.export(tmp_path / "cup.obj")
+    path = tmp_path / "scene.toml"
+    path.write_text(TANK.format(frames=1, z=0.3, density=500.0)
+                    .replace('shape = "box"', 'mesh = "cup.obj"'))
+    with pytest.raises(WeirError, match=r"\[\[rigid_body\]\] #1 \(mesh .*cup.obj'\) is not a "
+                                        "closed mesh, so it has no volume to weigh"):
+        bake(load_scene(path), tmp_path / "out", progress=False)
+    assert not (tmp_path / "out" / "frame_0001.ply").exists()

@@ -193,8 +193,20 @@ class Solids:
 
     @property
     def rigid(self) -> list[tuple[Any, Any]]:
-        """Each rigid body and its mesh at t = 0, for ``weir.rigid.World``."""
+        """Each rigid body and its mesh at t = 0, for ``weir.rigid.World``.
+
+        Raises
+        ------
+        SolidError
+            A rigid body whose mesh is not closed: it has no volume to
+            weigh (its mass, centre of mass and inertia come from it).
+        """
         n = len(self.scene.obstacles)
+        for i, mesh in enumerate(self.meshes[n:], n):
+            if not mesh.is_watertight or not mesh.volume > 0.0:
+                raise SolidError(f"{self.name(i)} is not a closed mesh, so it has no volume "
+                                 "to weigh: close it (no holes, normals outward), or make it "
+                                 "an [[obstacle]]")
         return list(zip(self.scene.rigid_bodies, self.meshes[n:]))
 
     @property
