@@ -124,16 +124,7 @@ void weir_sim_free(weir_sim *s)
     free(s->bkey);
     free(s->bperm);
     free(s->btmp);
-    free(s->body_step);
-    free(s->bsrc);
-    free(s->bnum);
-    free(s->bfit);
-    free(s->body_box);
-    free(s->bbody);
-    free(s->body_acc);
-    free(s->body_force);
-    free(s->body_acc_ext);
-    free(s->body_support);
+    bodies_free(s);
     free(s->tri_start);
     free(s->tri_cells);
     free(s->tri_cursor);

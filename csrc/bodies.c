@@ -7,17 +7,85 @@
  * predicted densities of the solve (Nie et al. eq. (7)) see the solids
  * where they will be; their masses (Nie et al. eqs. (5)-(6), set at rest)
  * move with them, and the boundary model updates them where a moving solid
- * comes near the walls or another solid (boundary_nie.c). Each particle's velocity is its move over the step, so
- * that resuming at any step gives the same motion. The keep-out (surface.c)
+ * comes near the walls or another solid (boundary_nie.c). Each particle's
+ * velocity is its move over the step, so that resuming at any step gives
+ * the same motion. The keep-out (surface.c)
  * and the baseline's direct forcing (boundary_ihmsen.c) take the fluid's
  * velocity relative to the solid, and a particle's start of step as the
  * solid carried it (body_carry).
  */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 #include <omp.h>
 
 #include "internal.h"
+
+void bodies_free(weir_sim *s)
+{
+    free(s->body_step);
+    free(s->bsrc);
+    free(s->bnum);
+    free(s->bfit);
+    free(s->body_box);
+    free(s->bbody);
+    free(s->body_acc);
+    free(s->body_force);
+    free(s->body_acc_ext);
+    free(s->body_support);
+    s->body_step = NULL;
+    s->bsrc = NULL;
+    s->bnum = s->bfit = s->body_box = s->bbody = NULL;
+    s->body_acc = s->body_force = s->body_acc_ext = s->body_support = NULL;
+    s->moving = 0;
+}
+
+int bodies_set(weir_sim *s, weir_boundary *b)
+{
+    if (b->nbody < 0 || (b->nbody > 0 && (!b->body || !b->rest || !b->vel
+                                          || (b->ntri > 0 && (!b->tri_body || !b->tri_rest
+                                                              || !b->tri_normal_rest))))) {
+        weir_set_error("boundary: %d moving bodies or NULL arrays for them", (int)b->nbody);
+        return 1;
+    }
+    for (int64_t i = 0; b->nbody > 0 && i < b->n; i++)
+        if (b->body[i] < -1 || b->body[i] >= b->nbody) {
+            weir_set_error("boundary: particle %lld moves with body %d of %d", (long long)i,
+                           (int)b->body[i], (int)b->nbody);
+            return 1;
+        }
+    for (int64_t t = 0; b->nbody > 0 && t < b->ntri; t++)
+        if (b->tri_body[t] < -1 || b->tri_body[t] >= b->nbody) {
+            weir_set_error("boundary: triangle %lld moves with body %d of %d", (long long)t,
+                           (int)b->tri_body[t], (int)b->nbody);
+            return 1;
+        }
+    bodies_free(s);
+    if (b->nbody == 0)
+        return 0;
+    const size_t n = (size_t)b->n + 1, nb6 = 6 * (size_t)b->nbody;
+    const size_t bricks = (size_t)s->grid.nbricks + 1;
+    s->body_step = calloc((size_t)b->nbody * 12, sizeof(float));
+    s->bsrc = malloc(sizeof(int32_t) * n);
+    s->bfit = malloc(sizeof(float) * n);
+    s->bbody = malloc(sizeof(float) * n);
+    s->body_acc = calloc(bricks * nb6, sizeof(double));
+    s->body_force = calloc(nb6, sizeof(double));
+    s->body_acc_ext = calloc(bricks * nb6, sizeof(double));
+    s->body_support = calloc(nb6, sizeof(double));
+    if (s->model->moved) {
+        s->bnum = malloc(sizeof(float) * n);
+        s->body_box = malloc(sizeof(float) * 12 * (size_t)(b->nbody + 1));
+    }
+    if (!s->body_step || !s->bsrc || !s->bfit || !s->bbody || !s->body_acc || !s->body_force
+        || !s->body_acc_ext || !s->body_support
+        || (s->model->moved && (!s->bnum || !s->body_box))) {
+        weir_set_error("out of memory for %d moving bodies", (int)b->nbody);
+        return 1;
+    }
+    memset(b->vel, 0, sizeof(float) * 3 * (size_t)b->n);
+    return 0;
+}
 
 /* y = R x + t for a pose (R row-major, then t), in double */
 static inline void apply(const double *P, const float *x, int64_t stride, double y[3])

@@ -18,7 +18,6 @@
  *                      2010; the full reference is in that file)
  */
 #include <math.h>
-#include <stdlib.h>
 #include <string.h>
 #include <omp.h>
 
@@ -90,62 +89,8 @@ int boundary_set(weir_sim *s, weir_boundary *b)
                            (double)b->area[i]);
             return 1;
         }
-    if (b->nbody < 0 || (b->nbody > 0 && (!b->body || !b->rest || !b->vel
-                                          || (b->ntri > 0 && (!b->tri_body || !b->tri_rest
-                                                              || !b->tri_normal_rest))))) {
-        weir_set_error("boundary: %d moving bodies or NULL arrays for them", (int)b->nbody);
+    if (bodies_set(s, b))
         return 1;
-    }
-    for (int64_t i = 0; b->nbody > 0 && i < b->n; i++)
-        if (b->body[i] < -1 || b->body[i] >= b->nbody) {
-            weir_set_error("boundary: particle %lld moves with body %d of %d", (long long)i,
-                           (int)b->body[i], (int)b->nbody);
-            return 1;
-        }
-    for (int64_t t = 0; b->nbody > 0 && t < b->ntri; t++)
-        if (b->tri_body[t] < -1 || b->tri_body[t] >= b->nbody) {
-            weir_set_error("boundary: triangle %lld moves with body %d of %d", (long long)t,
-                           (int)b->tri_body[t], (int)b->nbody);
-            return 1;
-        }
-    free(s->body_step);
-    free(s->bsrc);
-    free(s->bnum);
-    free(s->bfit);
-    free(s->body_box);
-    free(s->bbody);
-    free(s->body_acc);
-    free(s->body_force);
-    free(s->body_acc_ext);
-    free(s->body_support);
-    s->body_step = NULL;
-    s->bsrc = NULL;
-    s->bnum = s->bfit = s->body_box = s->bbody = NULL;
-    s->body_acc = s->body_force = s->body_acc_ext = s->body_support = NULL;
-    s->moving = 0;
-    if (b->nbody > 0) {
-        s->body_step = calloc((size_t)b->nbody * 12, sizeof(float));
-        s->bsrc = malloc(sizeof(int32_t) * (size_t)(b->n + 1));
-        s->bfit = malloc(sizeof(float) * (size_t)(b->n + 1));
-        s->bbody = malloc(sizeof(float) * (size_t)(b->n + 1));
-        s->body_acc = calloc((size_t)(s->grid.nbricks + 1) * 6 * (size_t)b->nbody,
-                             sizeof(double));
-        s->body_force = calloc(6 * (size_t)b->nbody, sizeof(double));
-        s->body_acc_ext = calloc((size_t)(s->grid.nbricks + 1) * 6 * (size_t)b->nbody,
-                                 sizeof(double));
-        s->body_support = calloc(6 * (size_t)b->nbody, sizeof(double));
-        if (s->model->moved) {
-            s->bnum = malloc(sizeof(float) * (size_t)(b->n + 1));
-            s->body_box = malloc(sizeof(float) * 12 * (size_t)(b->nbody + 1));
-        }
-        if (!s->body_step || !s->bsrc || !s->bfit || !s->bbody || !s->body_acc || !s->body_force
-            || !s->body_acc_ext || !s->body_support
-            || (s->model->moved && (!s->bnum || !s->body_box))) {
-            weir_set_error("out of memory for %d moving bodies", (int)b->nbody);
-            return 1;
-        }
-        memset(b->vel, 0, sizeof(float) * 3 * (size_t)b->n);
-    }
     if (grid_sort_boundary(s, &s->bnd, 0) || surface_set(s, &s->bnd))
         return 1;
     s->model->masses(s);

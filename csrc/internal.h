@@ -233,7 +233,10 @@ static inline int boundary_threads(const weir_sim *s)
     return s->bnd.n > 16 * WEIR_CHUNK ? s->threads : 1;
 }
 
-/* bodies.c: place the moving solids (weir_sim_move_bodies) */
+/* bodies.c: the moving solids' state, checked and made for a boundary
+ * (boundary_set), freed, and their placing (weir_sim_move_bodies) */
+int bodies_set(weir_sim *s, weir_boundary *b);
+void bodies_free(weir_sim *s);
 int bodies_move(weir_sim *s, const double *pose, const double *prev);
 /* Where x0 ends when body k (>= 0) carries it over the step: R x0 + t. */
 static inline void body_carry(const weir_sim *s, int32_t k, const float x0[3], float y[3])

@@ -439,10 +439,10 @@ class _Bake:
         end, start = self.steps * dt, (self.steps - 1) * dt
         pose, prev = motion.poses(self.motions, end), motion.poses(self.motions, start)
         if self.world is not None:
-            before = self.world.poses()
+            before = self.world.pose
             self.world.step(self.forces[-1] if self.forces
                             else np.zeros((len(self.world.ids), 6)))
-            after = self.world.poses()
+            after = self.world.pose
             self.obstacles.record_rigid(self.steps - 1, before)
             self.obstacles.record_rigid(self.steps, after)
             pose, prev = np.concatenate([pose, after]), np.concatenate([prev, before])

@@ -134,6 +134,8 @@ class World:
             self.start.append(com)
             self.axes0.append(axes)
         self.force = np.zeros((len(self.ids), 6))
+        #: (nbody, 3, 4) [R | t]: each body's move from its pose at t = 0, now.
+        self.pose = self.poses()
 
     def step(self, forces: np.ndarray) -> None:
         """Advance one time step with the fluid's ``forces`` (nbody, 6:
@@ -146,13 +148,19 @@ class World:
             c.applyExternalForce(body, -1, f[:3].tolist(), com.tolist(), self.pb.WORLD_FRAME)
             c.applyExternalTorque(body, -1, torque.tolist(), self.pb.WORLD_FRAME)
         c.stepSimulation()
+        self.pose = self.poses()
+
+    def _turn(self, k: int, quaternion: Sequence[float]) -> np.ndarray:
+        """Body k's rotation from t = 0 at Bullet's orientation ``quaternion``
+        of its principal frame."""
+        return _matrix(quaternion) @ self.axes0[k].T
 
     def poses(self) -> np.ndarray:
         """(nbody, 3, 4) [R | t]: each body's move from its pose at t = 0."""
         out = np.empty((len(self.ids), 3, 4))
         for k, body in enumerate(self.ids):
             com, q = self.client.getBasePositionAndOrientation(body)
-            r = _matrix(q) @ self.axes0[k].T
+            r = self._turn(k, q)
             out[k, :, :3], out[k, :, 3] = r, np.asarray(com) - r @ self.start[k]
         return out
 
@@ -170,7 +178,7 @@ class World:
         for k, (body, name) in enumerate(zip(self.ids, names)):
             com, q = self.client.getBasePositionAndOrientation(body)
             v, w = self.client.getBaseVelocity(body)
-            x, y, z, s = _quaternion(_matrix(q) @ self.axes0[k].T)
+            x, y, z, s = _quaternion(self._turn(k, q))
             out.append({"name": name, "position": [float(a) for a in com],
                         "quaternion": [s, x, y, z], "velocity": [float(a) for a in v],
                         "angular_velocity": [float(a) for a in w],

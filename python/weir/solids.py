@@ -115,15 +115,21 @@ class Solids:
         """The inside test of the union of the obstacles, None without any;
         an animated one's at its pose at the time given."""
         if self._inside is None and self.scene.solids:
-            motions = self.motions
-            body = self.body_of
+            motions, body = self.motions, self.body_of
             self._inside = Inside(self.meshes, faces=[
                 self._reachable(m.triangles_center, m.face_normals, self._rigid(i))
                 for i, m in enumerate(self.meshes)],
-                motion=[None if not self._moves(i) else motions[body[i]].pose
-                        if not self._rigid(i) else self._rigid_pose(body[i] - len(motions))
-                        for i in range(len(self.meshes))])
+                motion=[self._motion(i, motions, body) for i in range(len(self.meshes))])
         return self._inside
+
+    def _motion(self, index: int, motions: list, body: dict[int, int]):
+        """Solid ``index``'s pose over time for the inside test: None if it
+        is static, its keyframes' if animated, the bake's record if rigid."""
+        if not self._moves(index):
+            return None
+        if not self._rigid(index):
+            return motions[body[index]].pose
+        return self._rigid_pose(body[index] - len(motions))
 
     def _rigid_pose(self, k: int):
         """Rigid body k's move from t = 0 at a time, as the bake last
