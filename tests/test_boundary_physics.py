@@ -298,6 +298,41 @@ def test_a_tank_around_a_solid_on_the_floor_rests(method, tmp_path):
     assert inside == 0
 
 
+UNDER_A_SOLID = """
+[simulation]
+particle_radius = 0.0125
+time_step = 0.001
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.3, 0.4]
+[[fluid_box]]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.3, 0.15]
+[[obstacle]]                 # a slab across the tank, one layer (2r) over the floor
+shape = "box"
+scale = [0.2, 0.3, 0.1]
+translation = [0.25, 0.15, 0.075]
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sampling", ["even", "random"])
+def test_one_layer_of_water_under_a_solid_rests(sampling, tmp_path):
+    """A face 2r over the floor has room for one layer, which the fill puts
+    there; its samples were left out as if the face lay on the floor, and
+    the layer read 1150 kg/m^3 under the slab's edges and blew up at step 1
+    (195 m/s). Measured now: the first step 0.016 m/s (even) and 0.018
+    (random), at most 0.2 m/s after 0.1 s, 0.13-0.16 m/s at 0.5 s. (The
+    baseline, whose boundary force is outside the pressure loop, cannot
+    decompress a layer shut in like this: 150 m/s at step 1.)"""
+    sim, obstacles, speeds, inside = bake_scene(tmp_path, UNDER_A_SOLID, "nie", 0.5, sampling)
+    assert (sim.boundary_pos[2] < 0.025 + 2 * R).sum() > 0  # the slab's underside is sampled
+    under = (np.abs(sim.positions()[:, 0] - 0.25) < 0.08) & (sim.positions()[:, 2] < 0.025)
+    assert under.sum() > 50  # the layer stays there
+    assert speeds[0] < 0.05 and speeds[100:].max() < 0.4 and speeds[-1] < 0.2
+    assert inside == 0
+
+
 def ball_drop(folder, obstacle):
     """weir validate's ball drop onto the [[obstacle]] of these keys, with
     its ball.obj written into folder."""

@@ -363,7 +363,7 @@ class Solids:
         2r (at its pose at t = 0, for an animated solid: one that slides along
         a wall keeps that face against it); ``every``: all inside (a rigid
         body lifts off the wall it starts on)."""
-        t, gap = self.tol, 2.0 * self.r
+        t, gap = self.tol, 2.0 * self.r - self.tol  # one layer fits in 2r (``carve``)
         inside = np.all((points >= self.lo - t) & (points <= self.hi + t), axis=1)
         if every:
             return inside
