@@ -110,6 +110,59 @@ def test_a_resumed_bake_replays_the_bodies_and_writes_the_same_bytes(tmp_path):
         "name", "position", "quaternion", "velocity", "angular_velocity", "force"}
 
 
+PUSHED = """
+[simulation]
+particle_radius = 0.01
+time_step = 0.001
+fps = 25
+frames = 15
+threads = 1
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.3, 0.3]
+[[fluid_box]]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.3, 0.04]
+[[obstacle]]                 # a paddle along the floor at 0.5 m/s
+shape = "box"
+scale = [0.04, 0.3, 0.2]
+[[obstacle.keyframe]]
+time = 0.0
+translation = [0.04, 0.15, 0.12]
+[[obstacle.keyframe]]
+time = 1.0
+translation = [0.54, 0.15, 0.12]
+[[rigid_body]]               # a heavy box on the floor in its way
+shape = "box"
+scale = [0.08, 0.08, 0.08]
+translation = [0.2, 0.15, 0.04]
+density = 2000.0
+"""
+
+
+def test_an_animated_obstacle_pushes_a_rigid_body(tmp_path):
+    """The paddle is a kinematic body in Bullet's world. Measured: the box
+    waits until the paddle reaches it at 0.2 s, then goes at 0.48-0.51 m/s
+    with 2 mm between them; resumed, it writes the same bytes."""
+    path = tmp_path / "scene.toml"
+    path.write_text(PUSHED)
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    bake(load_scene(path), whole, progress=False)
+    for frame in (1, 3):
+        assert bodies(whole, frame)[0]["position"][0] == pytest.approx(0.2, abs=1e-3)
+    for frame in range(6, 16):
+        body = bodies(whole, frame)[0]
+        face = 0.06 + 0.5 * frame / 25  # the paddle's front
+        assert 0.0 <= body["position"][0] - 0.04 - face < 2 * R
+        assert body["velocity"][0] == pytest.approx(0.5, abs=0.05)
+        assert abs(body["position"][2] - 0.04) < 0.005  # on the floor
+    bake(load_scene(path), part, frames=8, progress=False)
+    assert bake(load_scene(path), part, progress=False, resume=True).status == "complete"
+    names = [f"frame_{f:04d}.ply" for f in range(9, 16)] + [
+        f"bodies/frame_{f:04d}.json" for f in range(9, 16)]
+    assert [n for n in names if (whole / n).read_bytes() != (part / n).read_bytes()] == []
+
+
 @pytest.mark.parametrize("keys,message", [
     ("density = 500.0\nmass = 2.0", "needs one of density (kg/m^3) and mass (kg), got both"),
     ("", "needs one of density (kg/m^3) and mass (kg), got neither"),

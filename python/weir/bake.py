@@ -266,7 +266,7 @@ class _Bake:
             p = scene.simulation
             self.world = World(obstacles.rigid, obstacles.statics,
                                (scene.container.min, scene.container.max), p.gravity,
-                               scene.step_time, p.particle_radius)
+                               scene.step_time, p.particle_radius, obstacles.kinematic)
             self.obstacles = obstacles
         self.carved = obstacles.carved if obstacles is not None else 0
         self.threads_used: int | None = None
@@ -291,7 +291,8 @@ class _Bake:
                                 "fluid's forces on the rigid bodies; bake again without --resume")
             self.forces = list(snapshot.body_forces)
             for k in range(self.steps):
-                self.world.step(self.forces[k - 1] if k else np.zeros_like(self.forces[0]))
+                self.world.step(self.forces[k - 1] if k else np.zeros_like(self.forces[0]),
+                                (k + 1) * self.scene.step_time)
         kept = [r for r in manifest.frame_records(record) if r["frame"] <= snapshot.frame]
         if [r["frame"] for r in kept] != list(range(1, snapshot.frame + 1)) or any(
                 r["stats"] is None for r in kept):
@@ -441,7 +442,7 @@ class _Bake:
         if self.world is not None:
             before = self.world.pose
             self.world.step(self.forces[-1] if self.forces
-                            else np.zeros((len(self.world.ids), 6)))
+                            else np.zeros((len(self.world.ids), 6)), end)
             after = self.world.pose
             self.obstacles.record_rigid(self.steps - 1, before)
             self.obstacles.record_rigid(self.steps, after)

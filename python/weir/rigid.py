@@ -86,6 +86,10 @@ class World:
         Each entry and its closed mesh at t = 0, world coordinates in m.
     statics : sequence of trimesh.Trimesh
         The static obstacles, which the bodies collide with.
+    kinematic : sequence of (trimesh.Trimesh, weir.motion.Motion)
+        The animated obstacles at t = 0 and their motions: Bullet moves
+        them as kinematic bodies (mass 0, placed and given their velocity
+        each step), so they push the bodies and are not pushed back.
     container : (lo, hi)
         The container's interior corners, m.
     gravity : 3 floats, m/s^2
@@ -95,7 +99,8 @@ class World:
 
     def __init__(self, bodies: Sequence[tuple[Any, Any]], statics: Sequence[Any],
                  container: tuple[Sequence[float], Sequence[float]], gravity: Sequence[float],
-                 time_step: float, particle_radius: float):
+                 time_step: float, particle_radius: float,
+                 kinematic: Sequence[tuple[Any, Any]] = ()):
         self.pb, self.client = _bullet()
         c, pb = self.client, self.pb
         c.setGravity(*gravity)
@@ -112,10 +117,10 @@ class World:
                 shape = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
                 c.createMultiBody(0.0, shape, basePosition=centre.tolist())
         for mesh in statics:
-            shape = c.createCollisionShape(pb.GEOM_MESH, vertices=mesh.vertices.tolist(),
-                                           indices=mesh.faces.ravel().tolist(),
-                                           flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)
-            c.createMultiBody(0.0, shape)
+            c.createMultiBody(0.0, self._concave(mesh))
+        self.time_step = time_step
+        self.motions = [m for _, m in kinematic]
+        self.kinematic = [c.createMultiBody(0.0, self._concave(mesh)) for mesh, _ in kinematic]
         self.ids, self.mass, self.start, self.axes0 = [], [], [], []
         for entry, mesh in bodies:
             density = entry.density if entry.density > 0.0 else entry.mass / float(mesh.volume)
@@ -137,10 +142,30 @@ class World:
         #: (nbody, 3, 4) [R | t]: each body's move from its pose at t = 0, now.
         self.pose = self.poses()
 
-    def step(self, forces: np.ndarray) -> None:
-        """Advance one time step with the fluid's ``forces`` (nbody, 6:
-        force in N, moment about the origin in N m) on the bodies."""
+    def _concave(self, mesh: Any) -> int:
+        """A collision shape of ``mesh`` as it is (world coordinates)."""
+        return self.client.createCollisionShape(
+            self.pb.GEOM_MESH, vertices=mesh.vertices.tolist(),
+            indices=mesh.faces.ravel().tolist(), flags=self.pb.GEOM_FORCE_CONCAVE_TRIMESH)
+
+    def _place_kinematic(self, time: float) -> None:
+        """The animated obstacles where the step that ends at ``time`` (s)
+        ends, moving as over that step."""
+        from scipy.spatial.transform import Rotation
+
+        c, dt = self.client, self.time_step
+        for body, m in zip(self.kinematic, self.motions):
+            (r1, t1), (r0, t0) = m.pose(time), m.pose(time - dt)
+            turn = Rotation.from_matrix(r1 @ r0.T).as_rotvec() / dt
+            c.resetBasePositionAndOrientation(body, t1.tolist(), _quaternion(r1))
+            c.resetBaseVelocity(body, ((t1 - t0) / dt).tolist(), turn.tolist())
+
+    def step(self, forces: np.ndarray, time: float) -> None:
+        """Advance one time step, which ends at ``time`` (s), with the
+        fluid's ``forces`` (nbody, 6: force in N, moment about the origin
+        in N m) on the bodies."""
         c = self.client
+        self._place_kinematic(time)
         self.force = np.asarray(forces, dtype=np.float64).copy()
         for body, f in zip(self.ids, self.force):
             com = np.asarray(c.getBasePositionAndOrientation(body)[0])

@@ -216,6 +216,14 @@ class Solids:
         return list(zip(self.scene.rigid_bodies, self.meshes[n:]))
 
     @property
+    def kinematic(self) -> list[tuple[Any, Any]]:
+        """Each animated obstacle's mesh at t = 0 and its motion, for
+        ``weir.rigid.World``."""
+        body = self.body_of
+        moving = [i for i in body if not self._rigid(i)]
+        return [(self.meshes[i], m) for i, m in zip(moving, self.motions)]
+
+    @property
     def statics(self) -> list:
         """The meshes of the static obstacles."""
         return [m for i, m in enumerate(self.meshes) if not self._moves(i)]
