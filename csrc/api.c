@@ -154,7 +154,7 @@ int weir_sim_body_forces(const weir_sim *s, double *out)
         return 1;
     }
     for (int64_t k = 0; k < 6 * (int64_t)s->bnd.nbody; k++)
-        out[k] = s->body_force[k] + s->body_support[k];
+        out[k] = s->body_force[k] + s->body_support[k] + s->body_kept[k];
     return 0;
 }
 

@@ -12,7 +12,8 @@
  * the same motion. The keep-out (surface.c)
  * and the baseline's direct forcing (boundary_ihmsen.c) take the fluid's
  * velocity relative to the solid, and a particle's start of step as the
- * solid carried it (body_carry).
+ * solid carried it (body_carry); the velocity they take from it is the
+ * solid's reaction (body_kept), as the pressure's is (pcisph.c).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -33,10 +34,13 @@ void bodies_free(weir_sim *s)
     free(s->body_force);
     free(s->body_acc_ext);
     free(s->body_support);
+    free(s->body_acc_kept);
+    free(s->body_kept);
     s->body_step = NULL;
     s->bsrc = NULL;
     s->bnum = s->bfit = s->body_box = s->bbody = NULL;
     s->body_acc = s->body_force = s->body_acc_ext = s->body_support = NULL;
+    s->body_acc_kept = s->body_kept = NULL;
     s->moving = 0;
 }
 
@@ -73,18 +77,31 @@ int bodies_set(weir_sim *s, weir_boundary *b)
     s->body_force = calloc(nb6, sizeof(double));
     s->body_acc_ext = calloc(bricks * nb6, sizeof(double));
     s->body_support = calloc(nb6, sizeof(double));
+    s->body_acc_kept = calloc(bricks * nb6, sizeof(double));
+    s->body_kept = calloc(nb6, sizeof(double));
     if (s->model->moved) {
         s->bnum = malloc(sizeof(float) * n);
         s->body_box = malloc(sizeof(float) * 12 * (size_t)(b->nbody + 1));
     }
     if (!s->body_step || !s->bsrc || !s->bfit || !s->bbody || !s->body_acc || !s->body_force
-        || !s->body_acc_ext || !s->body_support
+        || !s->body_acc_ext || !s->body_support || !s->body_acc_kept || !s->body_kept
         || (s->model->moved && (!s->bnum || !s->body_box))) {
         weir_set_error("out of memory for %d moving bodies", (int)b->nbody);
         return 1;
     }
     memset(b->vel, 0, sizeof(float) * 3 * (size_t)b->n);
     return 0;
+}
+
+/* Sum the bricks' rows of acc (nact, nbody, 6) into out (nbody, 6), in
+ * brick order whatever the threads: a resume adds up alike. */
+void bodies_sum(const weir_sim *s, const double *acc, double *out)
+{
+    const int64_t nb6 = 6 * (int64_t)s->bnd.nbody;
+    memset(out, 0, sizeof(double) * (size_t)nb6);
+    for (int64_t a = 0; a < s->grid.nact; a++)
+        for (int64_t k = 0; k < nb6; k++)
+            out[k] += acc[nb6 * a + k];
 }
 
 /* y = R x + t for a pose (R row-major, then t), in double */

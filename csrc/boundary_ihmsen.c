@@ -44,10 +44,12 @@ static void ihmsen_masses(weir_sim *s)
 }
 
 /* What one direct forcing pass moves: positions x, velocities v (NULL:
- * positions only) of particles that started the step at x0, all (3, n). */
+ * positions only) of particles that started the step at x0, all (3, n);
+ * acc (NULL: none moves) the moving solids' reaction per brick. */
 typedef struct {
     const float *x0;
     float *x, *v;
+    double *acc;
 } forcing;
 
 /* Direct forcing of fluid particle i by the boundary particle it is against
@@ -68,8 +70,10 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
         return 0;
     /* a moving solid: the start of the step as it carried it, and its velocity */
     float x0[3] = {f->x0[i], f->x0[n + i], f->x0[2 * n + i]}, u[3] = {0.0f, 0.0f, 0.0f};
+    int32_t k = -1;
     if (s->moving) {
-        int32_t j = halo_source(&s->bnl, a, kb), k = particle_mover(s, j);
+        int32_t j = halo_source(&s->bnl, a, kb);
+        k = particle_mover(s, j);
         if (k >= 0) {
             float y0[3];
             body_carry(s, k, x0, y0);
@@ -96,10 +100,16 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
     /* relative to the solid: the part into it removed, the tangential part scaled */
     float w[3] = {v[i] - u[0], v[n + i] - u[1], v[2 * n + i] - u[2]};
     float vn = w[0] * nrm[0] + w[1] * nrm[1] + w[2] * nrm[2];
-    float vin = vn < 0.0f ? vn : 0.0f;
+    float vin = vn < 0.0f ? vn : 0.0f, dv[3];
     for (int c = 0; c < 3; c++) {
-        float tangential = w[c] - vn * nrm[c];
+        float tangential = w[c] - vn * nrm[c], was = v[c * n + i];
         v[c * n + i] = u[c] + keep * tangential + (vn - vin) * nrm[c];
+        dv[c] = v[c * n + i] - was;
+    }
+    if (k >= 0 && f->acc) {  /* the solid takes what the particle gained, -m dv / dt */
+        double scale = -s->prm.mass / s->prm.time_step;
+        add_force(f->acc + 6 * ((int64_t)s->bnd.nbody * a + k), bx[kb], bx[hc + kb],
+                  bx[2 * hc + kb], scale * dv[0], scale * dv[1], scale * dv[2]);
     }
     walls_keep_in(s, x, v, n, i);
     return 1;
@@ -109,7 +119,7 @@ static int correct_one(const weir_sim *s, const weir_particles *p, const void *a
 static void ihmsen_correct(const weir_sim *s, const weir_particles *p, const float *x0, float *x,
                            float *v)
 {
-    const forcing f = {x0, x, v};
+    const forcing f = {x0, x, v, v && s->moving ? s->body_acc_kept : NULL};
     boundary_each(s, p, correct_one, &f);
 }
 

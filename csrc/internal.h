@@ -141,6 +141,8 @@ struct weir_sim {
     double *body_force;         /* (nbody, 6) their sum: force, then moment about the origin */
     double *body_acc_ext;       /* the same for the solids' hydrostatic support (pcisph.c) */
     double *body_support;
+    double *body_acc_kept;      /* the same for what keeps the fluid out of them: the */
+    double *body_kept;          /* baseline's direct forcing, the keep-out (surface.c) */
     int moving;                 /* 1 once a body has moved: the keep-out follows the bodies */
     int64_t *tri_cursor;        /* (ncells + 1) scratch of the triangles' binning, kept */
     int64_t tri_cap;            /* entries allocated in tri_cells */
@@ -255,6 +257,19 @@ static inline void body_velocity(const weir_sim *s, int32_t k, const float x[3],
         u[i] = (x[i] - (M[i] * d[0] + M[3 + i] * d[1] + M[6 + i] * d[2])) * inv;
 }
 /* The body of sorted boundary particle j, or -1 (static, or nothing has moved). */
+/* Force F at point x into o: o[0 .. 2] += F, o[3 .. 5] += x cross F. */
+static inline void add_force(double *o, double x, double y, double z, double fx, double fy,
+                             double fz)
+{
+    o[0] += fx;
+    o[1] += fy;
+    o[2] += fz;
+    o[3] += y * fz - z * fy;
+    o[4] += z * fx - x * fz;
+    o[5] += x * fy - y * fx;
+}
+/* Sum per-brick rows acc (nact, nbody, 6) into out (nbody, 6), in brick order. */
+void bodies_sum(const weir_sim *s, const double *acc, double *out);
 static inline int32_t particle_mover(const weir_sim *s, int64_t j)
 {
     return s->moving ? s->bnd.body[s->bsrc[j]] : -1;

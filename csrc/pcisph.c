@@ -130,18 +130,6 @@ static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
     }
 }
 
-/* Force F at point x into o: o[0 .. 2] += F, o[3 .. 5] += x cross F. */
-static inline void add_force(double *o, double x, double y, double z, double fx, double fy,
-                             double fz)
-{
-    o[0] += fx;
-    o[1] += fy;
-    o[2] += fz;
-    o[3] += y * fz - z * fy;
-    o[4] += z * fx - x * fz;
-    o[5] += x * fy - y * fx;
-}
-
 /* The reaction on the moving solids to fluid particle i's boundary force
  * (Nie et al. eq. (9) in the symmetric form, scale = m_i (p_i + p_w) /
  * rho0^2; g NULL), or to its hydrostatic support by them (boundary_support
@@ -169,17 +157,6 @@ static void body_reaction(const weir_sim *s, const float *bx, int64_t bc, const 
         add_force(acc + 6 * k, bx[j], by[j], bz[j], (double)f * dx, (double)f * dy,
                   (double)f * dz);
     }
-}
-
-/* Sum the bricks' rows of acc (nact, nbody, 6) into out (nbody, 6), in
- * brick order whatever the threads: a resume adds up alike. */
-static void bodies_sum(const weir_sim *s, const double *acc, double *out)
-{
-    const int64_t nb6 = 6 * (int64_t)s->bnd.nbody;
-    memset(out, 0, sizeof(double) * (size_t)nb6);
-    for (int64_t a = 0; a < s->grid.nact; a++)
-        for (int64_t k = 0; k < nb6; k++)
-            out[k] += acc[nb6 * a + k];
 }
 
 /* -(1/rho0) sum_k m_k |g(r)| (x_i - x_k)(x_i - x_k)^T g over the boundary
@@ -617,9 +594,14 @@ int pcisph_step(weir_sim *s, weir_particles *p, weir_stats *st)
     }
     double t4 = omp_get_wtime();
     integrate(s, p, st);
+    /* the moving solids take the reaction to what keeps the fluid out of them */
+    if (s->moving)
+        memset(s->body_acc_kept, 0, sizeof(double) * 6 * (size_t)(s->bnd.nbody * s->grid.nact));
     if (correct)
         correct(s, p, p->pred, p->pos, p->vel);
     st->kept_out = surface_keep_out(s, p, p->pred);
+    if (s->moving)
+        bodies_sum(s, s->body_acc_kept, s->body_kept);
     double t5 = omp_get_wtime();
     double vmax = st->max_speed;
     st->iterations = it;

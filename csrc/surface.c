@@ -285,25 +285,31 @@ static int64_t nearest_surface(const weir_sim *s, const float *x, float *q, floa
 }
 
 /* Remove the velocity of particle i (v: (3, n)) along -n relative to
- * triangle t's solid, whose point q moves with it. */
+ * triangle t's solid, whose point q moves with it; a moving solid takes
+ * the reaction, -m dv / dt at q, into acc (its brick's rows). */
 static inline void stop_into(const weir_sim *s, int64_t t, const float *q, float *v, int64_t n,
-                             int64_t i, const float *nrm)
+                             int64_t i, const float *nrm, double *acc)
 {
     float u[3] = {0.0f, 0.0f, 0.0f};
     int32_t k = tri_mover(s, t);
     if (k >= 0)
         body_velocity(s, k, q, u);
     float vn = (v[i] - u[0]) * nrm[0] + (v[n + i] - u[1]) * nrm[1] + (v[2 * n + i] - u[2]) * nrm[2];
-    if (vn < 0.0f)
-        for (int c = 0; c < 3; c++)
-            v[c * n + i] -= vn * nrm[c];
+    if (vn >= 0.0f)
+        return;
+    for (int c = 0; c < 3; c++)
+        v[c * n + i] -= vn * nrm[c];
+    if (k >= 0) {
+        double f = s->prm.mass / s->prm.time_step * vn;
+        add_force(acc + 6 * k, q[0], q[1], q[2], f * nrm[0], f * nrm[1], f * nrm[2]);
+    }
 }
 
 /* Keep particle i (positions x, velocities v, (3, n); it started at x0)
  * outside the solids, its centre WEIR_SURFACE_GAP r from them; 1 if it was
  * moved. */
 static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v, int64_t n,
-                        int64_t i)
+                        int64_t i, double *acc)
 {
     const float r = (float)(WEIR_SURFACE_GAP * s->prm.particle_radius), out = 1.02f * r;
     const float *nrms = s->bnd.tri_normal;
@@ -321,10 +327,10 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
                 nrm[c] = -nrm[c];
         for (int c = 0; c < 3; c++)
             x[c] = y0[c] + at * (x[c] - y0[c]) + out * nrm[c];
-        stop_into(s, t, x, v, n, i, nrm);
+        stop_into(s, t, x, v, n, i, nrm, acc);
         moved = 1;
     }
-    float q[3], nrm[3];
+    float q[3] = {0.0f, 0.0f, 0.0f}, nrm[3];
     t = nearest_surface(s, x, q, nrm);
     if (t >= 0) {
         float d[3];
@@ -344,7 +350,7 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
                 dir[c] = (side > 0.0f && dist > 1e-6f * r) ? d[c] / dist : nrm[c];
             for (int c = 0; c < 3; c++)
                 x[c] = q[c] + out * dir[c];
-            stop_into(s, t, q, v, n, i, dir);
+            stop_into(s, t, q, v, n, i, dir, acc);
             moved = 1;
         }
     }
@@ -361,12 +367,15 @@ int64_t surface_keep_out(const weir_sim *s, const weir_particles *p, const float
     if (!s->tri_start)
         return 0;
     const int64_t n = p->n;
-    const int32_t *boff = s->bnl.offsets;
+    const int32_t *boff = s->bnl.offsets, *first = s->grid.act_first;
     int64_t moved = 0;
-#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK) \
-    reduction(+ : moved)
-    for (int64_t i = 0; i < n; i++)
-        if (boff[i + 1] > boff[i])
-            moved += keep_out_one(s, x0, p->pos, p->vel, n, i);
+    /* by brick, so that the moving solids' reactions add up in brick order */
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, 1) reduction(+ : moved)
+    for (int64_t a = 0; a < s->grid.nact; a++) {
+        double *acc = s->moving ? s->body_acc_kept + 6 * (int64_t)s->bnd.nbody * a : NULL;
+        for (int64_t i = first[a]; i < first[a + 1]; i++)
+            if (boff[i + 1] > boff[i])
+                moved += keep_out_one(s, x0, p->pos, p->vel, n, i, acc);
+    }
     return moved;
 }

@@ -61,9 +61,9 @@ def level(out, frame, bottom):
 def test_a_light_box_floats_at_its_draft(tmp_path):
     """Density 500: half its height under water, upright, the fluid's force
     its weight. Measured (released with 0.025 m under water): a draft of
-    0.0551 m at 1 s, 0.0531 at 1.5 s, 0.0499 at 2 s as its heave dies down
-    (0.013 m/s left), a tilt of 1.3 degrees, the fluid's force 19.49 N for
-    its 19.62 N weight."""
+    0.055 m at 1 s, 0.0498 at 2 s as its heave dies down (0.012 m/s left),
+    a tilt of 1.6 degrees, the fluid's force 19.49 N for its 19.62 N
+    weight."""
     out, _ = run(tmp_path, 500.0, 0.225)
     body = bodies(out, 50)[0]
     bottom = body["position"][2] - HEIGHT / 2
@@ -87,7 +87,7 @@ def test_a_heavy_box_sinks_and_stays_on_the_floor(tmp_path):
 @pytest.mark.slow
 def test_a_box_as_dense_as_water_stays_where_it_is_put(tmp_path):
     """Measured: 6.7 mm lower after the first frame (the fluid settling round
-    it), 13 mm from where it was put at 2 s, 0.13 of its height."""
+    it), 14 mm from where it was put at 2 s, 0.14 of its height."""
     out, _ = run(tmp_path, 1000.0, 0.1)
     start, end = bodies(out, 1)[0]["position"], bodies(out, 50)[0]["position"]
     assert np.linalg.norm(np.subtract(end, [0.25, 0.25, 0.1])) < 0.2 * HEIGHT
@@ -142,8 +142,9 @@ density = 2000.0
 
 def test_an_animated_obstacle_pushes_a_rigid_body(tmp_path):
     """The paddle is a kinematic body in Bullet's world. Measured: the box
-    waits until the paddle reaches it at 0.2 s, then goes at 0.48-0.51 m/s
-    with 2 mm between them; resumed, it writes the same bytes."""
+    waits until the paddle reaches it at 0.2 s, then goes with it, 2.5 mm
+    ahead, at 0.500 m/s from 0.28 to 0.6 s (0.44-0.51 at the frames, as the
+    water it pushes kicks it); resumed, it writes the same bytes."""
     path = tmp_path / "scene.toml"
     path.write_text(PUSHED)
     whole, part = tmp_path / "whole", tmp_path / "part"
@@ -154,13 +155,98 @@ def test_an_animated_obstacle_pushes_a_rigid_body(tmp_path):
         body = bodies(whole, frame)[0]
         face = 0.06 + 0.5 * frame / 25  # the paddle's front
         assert 0.0 <= body["position"][0] - 0.04 - face < 2 * R
-        assert body["velocity"][0] == pytest.approx(0.5, abs=0.05)
         assert abs(body["position"][2] - 0.04) < 0.005  # on the floor
+    went = bodies(whole, 15)[0]["position"][0] - bodies(whole, 7)[0]["position"][0]
+    assert went / (8 / 25) == pytest.approx(0.5, rel=0.01)
     bake(load_scene(path), part, frames=8, progress=False)
     assert bake(load_scene(path), part, progress=False, resume=True).status == "complete"
     names = [f"frame_{f:04d}.ply" for f in range(9, 16)] + [
         f"bodies/frame_{f:04d}.json" for f in range(9, 16)]
     assert [n for n in names if (whole / n).read_bytes() != (part / n).read_bytes()] == []
+
+
+SPHERE = """
+[simulation]
+particle_radius = 0.01
+time_step = 0.001
+gravity = {gravity}
+fps = {fps}
+frames = {frames}
+threads = 2
+[container]
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.6, {top}]
+[[fluid_box]]
+min = {water_min}
+max = {water_max}
+[[rigid_body]]
+shape = "sphere"
+scale = [0.08, 0.08, 0.08]
+translation = [0.3, 0.3, {z}]
+velocity = [0.0, 0.0, {speed}]
+density = 2000.0
+"""
+FALL = (2 * 9.81 * 0.5) ** 0.5  # m/s after 0.5 m
+
+
+@pytest.mark.slow
+def test_a_sphere_dropped_half_a_metre_into_a_tank_sinks_without_leaks(tmp_path):
+    """Measured: it enters at 3.14 m/s, is slowed to 2.3 m/s in 0.04 s,
+    rests on the floor from 0.44 s; nothing inside it in any frame."""
+    path = tmp_path / "scene.toml"
+    path.write_text(SPHERE.format(gravity="[0.0, 0.0, -9.81]", fps=25, frames=15, top=0.8,
+                                  water_min=[0.0, 0.0, 0.0], water_max=[0.6, 0.6, 0.2],
+                                  z=0.74, speed=0.0))  # its bottom 0.5 m over the water
+    out = tmp_path / "out"
+    bake(load_scene(path), out, progress=False)
+    frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert [f["stats"]["leaks"] for f in frames] == [0] * 15
+    fastest = min(bodies(out, f)[0]["velocity"][2] for f in range(1, 16))
+    assert fastest == pytest.approx(-FALL, rel=0.02)  # it reached the water falling freely
+    body = bodies(out, 15)[0]
+    assert body["position"][2] < 0.04 + R and abs(body["velocity"][2]) < 0.01
+
+
+def momentum(out, frame, body_mass):
+    from weir.ply import read_ply
+
+    d = read_ply(out / f"frame_{frame:04d}.ply")
+    v = np.stack([d["vx"], d["vy"], d["vz"]], 1).astype(np.float64)
+    x = np.stack([d["x"], d["y"], d["z"]], 1)
+    fluid = json.loads((out / "manifest.json").read_text())["derived"]["particle_mass"]
+    body = np.asarray(bodies(out, frame)[0]["velocity"]) * body_mass
+    return fluid * v.sum(axis=0) + body, min(x.min(), (0.6 - x).min())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_a_sphere_hitting_water_hands_it_its_momentum(tmp_path, method):
+    """Without gravity (no floor to push back), a sphere at the speed of a
+    0.5 m fall goes through a slab of water held by nothing: its momentum,
+    the water's and the impulse it is owed (the fluid's force of the last
+    step, which Bullet applies over the next) add up to what it brought
+    until the water comes within h of a wall. Measured: to 3e-8 (nie) and
+    4e-8 (ihmsen) of it, float rounding, the sphere leaving at 1.8 (1.6) of
+    its 3.13 m/s. Before the solids took the reaction to the keep-out and
+    to the baseline's direct forcing: 1.1 % and 44 % off."""
+    path = tmp_path / "scene.toml"
+    path.write_text(SPHERE.format(gravity="[0.0, 0.0, 0.0]", fps=100, frames=16, top=0.6,
+                                  water_min=[0.1, 0.1, 0.1], water_max=[0.5, 0.5, 0.3],
+                                  z=0.4, speed=-FALL))
+    out = tmp_path / "out"
+    bake(load_scene(path, {"simulation": {"method": method}}), out, progress=False)
+    mass = json.loads((out / "manifest.json").read_text())["rigid_bodies"][0]["mass"]
+    brought = np.array([0.0, 0.0, -FALL * mass])
+    checked = 0
+    for frame in range(1, 17):
+        total, wall = momentum(out, frame, mass)
+        if wall < 4 * R:
+            break
+        owed = 0.001 * np.asarray(bodies(out, frame)[0]["force"])
+        assert np.linalg.norm(total + owed - brought) < 1e-4 * np.linalg.norm(brought)
+        checked += 1
+    assert checked >= 10
+    assert bodies(out, checked)[0]["velocity"][2] > -0.7 * FALL  # it gave the water a good part
 
 
 @pytest.mark.parametrize("keys,message", [

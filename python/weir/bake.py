@@ -494,7 +494,7 @@ class _Bake:
                                          s.density, s.ids, self.export))
         if self.world is not None:
             name = f"{BODIES_DIR}/{FRAME_NAME.format(frame).replace('.ply', '.json')}"
-            bodies = self.world.state([b.name for b in self.scene.rigid_bodies])
+            bodies = self.world.state([b.name for b in self.scene.rigid_bodies], self.forces[-1])
             try:
                 (self.out / BODIES_DIR).mkdir(exist_ok=True)
                 write_atomic(self.out / name, json.dumps({"bodies": bodies}, indent=1).encode())

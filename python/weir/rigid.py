@@ -138,7 +138,6 @@ class World:
             self.mass.append(mass)
             self.start.append(com)
             self.axes0.append(axes)
-        self.force = np.zeros((len(self.ids), 6))
         #: (nbody, 3, 4) [R | t]: each body's move from its pose at t = 0, now.
         self.pose = self.poses()
 
@@ -166,8 +165,7 @@ class World:
         in N m) on the bodies."""
         c = self.client
         self._place_kinematic(time)
-        self.force = np.asarray(forces, dtype=np.float64).copy()
-        for body, f in zip(self.ids, self.force):
+        for body, f in zip(self.ids, np.asarray(forces, dtype=np.float64)):
             com = np.asarray(c.getBasePositionAndOrientation(body)[0])
             torque = f[3:] - np.cross(com, f[:3])  # about the centre of mass
             c.applyExternalForce(body, -1, f[:3].tolist(), com.tolist(), self.pb.WORLD_FRAME)
@@ -195,10 +193,13 @@ class World:
         return [{"name": name, "mass": float(m), "centre_of_mass": [float(v) for v in c]}
                 for name, m, c in zip(names, self.mass, self.start)]
 
-    def state(self, names: Sequence[str]) -> list[dict]:
+    def state(self, names: Sequence[str], forces: np.ndarray) -> list[dict]:
         """Each body for ``bodies/frame_NNNN.json``: its centre of mass, the
         orientation of its move from t = 0 as a quaternion [w, x, y, z],
-        velocities and the fluid's last force."""
+        velocities and ``forces`` (nbody, 6), the fluid's in the step that
+        ends now, which Bullet applies over the next one: the water has
+        already taken its reaction, so the body's momentum plus that force
+        times the step is what the exchange conserves."""
         out = []
         for k, (body, name) in enumerate(zip(self.ids, names)):
             com, q = self.client.getBasePositionAndOrientation(body)
@@ -207,5 +208,5 @@ class World:
             out.append({"name": name, "position": [float(a) for a in com],
                         "quaternion": [s, x, y, z], "velocity": [float(a) for a in v],
                         "angular_velocity": [float(a) for a in w],
-                        "force": [float(a) for a in self.force[k, :3]]})
+                        "force": [float(a) for a in forces[k, :3]]})
         return out
