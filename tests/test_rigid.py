@@ -190,15 +190,17 @@ FALL = (2 * 9.81 * 0.5) ** 0.5  # m/s after 0.5 m
 
 
 @pytest.mark.slow
-def test_a_sphere_dropped_half_a_metre_into_a_tank_sinks_without_leaks(tmp_path):
-    """Measured: it enters at 3.14 m/s, is slowed to 2.3 m/s in 0.04 s,
-    rests on the floor from 0.44 s; nothing inside it in any frame."""
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_a_sphere_dropped_half_a_metre_into_a_tank_sinks_without_leaks(tmp_path, method):
+    """Measured: it enters at 3.14 m/s, is slowed to 2.3 m/s (2.1 with the
+    baseline) in 0.04 s, rests on the floor from 0.44 s; nothing inside it
+    in any frame."""
     path = tmp_path / "scene.toml"
     path.write_text(SPHERE.format(gravity="[0.0, 0.0, -9.81]", fps=25, frames=15, top=0.8,
                                   water_min=[0.0, 0.0, 0.0], water_max=[0.6, 0.6, 0.2],
                                   z=0.74, speed=0.0))  # its bottom 0.5 m over the water
     out = tmp_path / "out"
-    bake(load_scene(path), out, progress=False)
+    bake(load_scene(path, {"simulation": {"method": method}}), out, progress=False)
     frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
     assert [f["stats"]["leaks"] for f in frames] == [0] * 15
     fastest = min(bodies(out, f)[0]["velocity"][2] for f in range(1, 16))
