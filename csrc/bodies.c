@@ -193,8 +193,11 @@ int bodies_move(weir_sim *s, const double *pose, const double *prev)
             apply(prev + 12 * k, b->rest + o, n, x0);
             apply(pose + 12 * k, b->rest + o, n, x1);
         }
-        for (int c = 0; c < 3; c++)
+        for (int c = 0; c < 3; c++) {
             b->vel[c * n + i] = k >= 0 ? (float)((x1[c] - x0[c]) / dt) : 0.0f;
+            if (b->own_vel)
+                b->vel[c * n + i] += b->own_vel[c * n + o];
+        }
     }
     if (s->model->moved)
         s->model->moved(s);

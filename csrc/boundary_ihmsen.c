@@ -43,6 +43,21 @@ static void ihmsen_masses(weir_sim *s)
         mass[i] = (float)(mu * (double)area[i]) * boundary_face_share(s, i);
 }
 
+/* Deforming solids: their particles' masses follow the areas they stand for now. */
+static void ihmsen_moved(weir_sim *s)
+{
+    const weir_boundary *b = &s->bnd;
+    if (!b->deforms)
+        return;
+    const double mu = boundary_sheet_mass(s);
+#pragma omp parallel for num_threads(boundary_threads(s)) schedule(static)
+    for (int64_t i = 0; i < b->n; i++) {
+        const int32_t k = b->body[s->bsrc[i]];
+        if (k >= 0 && b->deforms[k])
+            b->mass[i] = (float)(mu * (double)b->area[i]) * boundary_face_share(s, i);
+    }
+}
+
 /* What one direct forcing pass moves: positions x, velocities v (NULL:
  * positions only) of particles that started the step at x0, all (3, n);
  * acc (NULL: none moves) the moving solids' reaction per brick. */
@@ -123,4 +138,4 @@ static void ihmsen_correct(const weir_sim *s, const weir_particles *p, const flo
     boundary_each(s, p, correct_one, &f);
 }
 
-const boundary_model boundary_ihmsen = {"ihmsen", ihmsen_masses, NULL, ihmsen_correct};
+const boundary_model boundary_ihmsen = {"ihmsen", ihmsen_masses, ihmsen_moved, ihmsen_correct};

@@ -169,8 +169,9 @@ static inline int in_box(const float *lo, const float x[3])
 }
 
 /* Whether boundary particle i of body k may have other neighbours in eq.
- * (5) now than at rest: within h of a container face, or of another
- * group's box, now or at rest. Otherwise its rho_n is as at rest. */
+ * (5) now than at rest: on a deforming body, within h of a container face,
+ * or of another group's box, now or at rest. Otherwise its rho_n is as at
+ * rest. */
 static int may_differ(const weir_sim *s, const float *box, int64_t i, int32_t k)
 {
     const weir_boundary *b = &s->bnd;
@@ -178,7 +179,8 @@ static int may_differ(const weir_sim *s, const float *box, int64_t i, int32_t k)
     const int32_t o = s->bsrc[i];
     const float x[3] = {b->pos[i], b->pos[n + i], b->pos[2 * n + i]};
     const float r[3] = {b->rest[o], b->rest[n + o], b->rest[2 * n + o]};
-    if (walls_near(s, x[0], x[1], x[2]) || walls_near(s, r[0], r[1], r[2]))
+    if ((b->deforms && b->deforms[k]) || walls_near(s, x[0], x[1], x[2])
+        || walls_near(s, r[0], r[1], r[2]))
         return 1;
     for (int g = 0; g <= b->nbody; g++)
         if (g != k + 1 && (in_box(box + 12 * g, x) || in_box(box + 12 * g + 6, r)))

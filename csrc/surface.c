@@ -221,6 +221,27 @@ int surface_set(weir_sim *s, const weir_boundary *b)
     return 0;
 }
 
+/* Add to u triangle t's own velocity (a deforming solid's, tri_vel) at the
+ * point of it nearest p: its corners' velocities, weighted by that point's
+ * barycentric coordinates. */
+static inline void tri_own_velocity(const weir_sim *s, int64_t t, const float *p, float *u)
+{
+    const float *a = s->bnd.tri + 9 * t, *va = s->bnd.tri_vel + 9 * t;
+    float q[3], e1[3], e2[3], d[3];
+    closest_on_triangle(p, a, a + 3, a + 6, q);
+    sub3(a + 3, a, e1);
+    sub3(a + 6, a, e2);
+    sub3(q, a, d);
+    float d11 = dot3(e1, e1), d12 = dot3(e1, e2), d22 = dot3(e2, e2);
+    float det = d11 * d22 - d12 * d12;
+    if (!(det > 0.0f))
+        return;
+    float wb = (d22 * dot3(d, e1) - d12 * dot3(d, e2)) / det;
+    float wc = (d11 * dot3(d, e2) - d12 * dot3(d, e1)) / det, wa = 1.0f - wb - wc;
+    for (int c = 0; c < 3; c++)
+        u[c] += wa * va[c] + wb * va[3 + c] + wc * va[6 + c];
+}
+
 /* Where particle i's step began as triangle t's solid carried it: x0
  * itself for a static solid. */
 static inline void start_for(const weir_sim *s, int64_t t, const float *x0, float *y)
@@ -230,6 +251,12 @@ static inline void start_for(const weir_sim *s, int64_t t, const float *x0, floa
         body_carry(s, k, x0, y);
     else
         memcpy(y, x0, 3 * sizeof(float));
+    if (k >= 0 && s->bnd.tri_vel) {  /* a deforming solid: x0 moved as its surface there */
+        float u[3] = {0.0f, 0.0f, 0.0f}, dt = (float)s->prm.time_step;
+        tri_own_velocity(s, t, x0, u);
+        for (int c = 0; c < 3; c++)
+            y[c] += u[c] * dt;
+    }
 }
 
 /* The first triangle the step x0 -> x of particle i crosses, among those of
@@ -294,6 +321,8 @@ static inline void stop_into(const weir_sim *s, int64_t t, const float *q, float
     int32_t k = tri_mover(s, t);
     if (k >= 0)
         body_velocity(s, k, q, u);
+    if (k >= 0 && s->bnd.tri_vel)
+        tri_own_velocity(s, t, q, u);
     float vn = (v[i] - u[0]) * nrm[0] + (v[n + i] - u[1]) * nrm[1] + (v[2 * n + i] - u[2]) * nrm[2];
     if (vn >= 0.0f)
         return;

@@ -88,6 +88,12 @@ typedef struct {
     int32_t *tri_body;        /* (ntri) the body each triangle moves with, -1: static */
     float *tri_rest;          /* (ntri, 9) the corners at the rest pose */
     float *tri_normal_rest;   /* (ntri, 21) the pseudo-normals at the rest pose */
+    /* Deforming solids (NULL: none): the caller rewrites their rest rows,
+     * tri_rest and tri_normal_rest before each move, gives them the identity
+     * pose and their own velocity here. */
+    int32_t *deforms;         /* (nbody) 1: the body changes shape */
+    float *own_vel;           /* (3, n) each particle's velocity besides its body's [m/s] */
+    float *tri_vel;           /* (ntri, 9) each triangle's corners' velocity besides it [m/s] */
 } weir_boundary;
 
 typedef struct {

@@ -529,7 +529,7 @@ def test_shape_obstacle_is_stored(scene_dict, write_scene):
     assert scene.boundary_spacing() == scene.boundary_spacing(None) == pytest.approx(0.0375)
     assert [f.name for f in dataclasses.fields(Obstacle)] == [
         "scale", "rotation", "translation", "mesh", "shape", "text", "sampling", "spacing", "seed",
-        "keyframe"]
+        "keyframe", "mesh_sequence"]
 
 
 def test_shape_obstacles_round_trip(scene_dict, write_scene):

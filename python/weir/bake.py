@@ -258,6 +258,8 @@ class _Bake:
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
         self.inside = obstacles.inside if obstacles is not None else None
         self.motions = obstacles.motions if obstacles is not None else []
+        self.deforming = [(d, obstacles.rows(i)) for _, i, d in obstacles.deforming] \
+            if obstacles is not None else []
         self.world = None  # Bullet's, for the rigid bodies (weir.rigid)
         self.forces: list[np.ndarray] = []  # the fluid's on them, every step
         if scene.rigid_bodies:
@@ -439,6 +441,12 @@ class _Bake:
         before (weir.rigid)."""
         end, start = self.steps * dt, (self.steps - 1) * dt
         pose, prev = motion.poses(self.motions, end), motion.poses(self.motions, start)
+        for d, (particles, triangles) in self.deforming:  # their shapes (weir.deform)
+            points, normals, area = d.particles(end)
+            corners, pseudo = d.triangles(end)
+            self.solver.deform(particles, points, normals, area,
+                               (points - d.particles(start)[0]) / dt, triangles, corners, pseudo,
+                               (corners - d.triangles(start)[0]) / dt)
         if self.world is not None:
             before = self.world.pose
             self.world.step(self.forces[-1] if self.forces

@@ -267,7 +267,7 @@ class Solver:
     surface : tuple, optional
         ``(triangles, normals, two_sided)``: the solids' surface, (m, 3, 3)
         corners in m, (m, 7, 3) outward unit pseudo-normals (of the face, its
-        corners a, b, c and its edges ab, bc, ca; ``weir.solids.pseudo_normals``)
+        corners a, b, c and its edges ab, bc, ca; ``weir.mesh.pseudo_normals``)
         and (m,) bool (an open sheet), which fluid is kept out of after each
         step.
     bodies : tuple, optional
@@ -357,7 +357,7 @@ class Solver:
         _check(lib.weir_sim_set_boundary(self._sim, b))
 
     def _set_bodies(self, b, bodies, nb: int, nt: int) -> None:
-        particle_body, triangle_body = (np.asarray(a) for a in bodies)
+        particle_body, triangle_body = (np.asarray(a) for a in bodies[:2])
         if particle_body.shape != (nb,) or triangle_body.shape != (nt,):
             raise WeirError(f"bodies: expected ({nb},) and ({nt},), got {particle_body.shape} "
                             f"and {triangle_body.shape}")
@@ -379,6 +379,45 @@ class Solver:
         b.tri_rest = _ptr("float *", "tri_rest", self._tri_rest, np.float32, (nt, 9))
         b.tri_normal_rest = _ptr("float *", "tri_normal_rest", self._tri_normal_rest,
                                  np.float32, (nt, 21))
+        deforms = np.asarray(bodies[2] if len(bodies) > 2 else [], dtype=np.int32)
+        if deforms.any():
+            if deforms.shape != (self.nbody,):
+                raise WeirError(f"bodies: deforming flags must have shape ({self.nbody},), "
+                                f"got {deforms.shape}")
+            self._deforms = np.ascontiguousarray(deforms)
+            self._own_vel = np.zeros((3, nb), np.float32)
+            self._tri_vel = np.zeros((nt, 9), np.float32)
+            b.deforms = _ptr("int32_t *", "deforms", self._deforms, np.int32, (self.nbody,))
+            b.own_vel = _ptr("float *", "own_vel", self._own_vel, np.float32, (3, nb))
+            b.tri_vel = _ptr("float *", "tri_vel", self._tri_vel, np.float32, (nt, 9))
+
+    def deform(self, particles: slice, points, normals, area, velocity, triangles: slice,
+               corners, pseudo_normals, corner_velocity) -> None:
+        """Give a deforming body its shape for the next ``move_bodies`` (with
+        the identity pose for it): its boundary particles ``particles`` (a
+        range of the order given) at ``points`` (m, 3) with ``normals``,
+        ``area`` (m,) and their own ``velocity`` (m, 3); its surface
+        triangles ``triangles`` at ``corners`` (mt, 3, 3) with
+        ``pseudo_normals`` (mt, 7, 3) and ``corner_velocity`` (mt, 3, 3)."""
+        if getattr(self, "_deforms", None) is None:
+            raise WeirError("deform: no body of this boundary deforms")
+        m = len(range(*particles.indices(self._rest.shape[1])))
+        mt = len(range(*triangles.indices(len(self._tri_rest))))
+        for name, a, shape in (("points", points, (m, 3)), ("normals", normals, (m, 3)),
+                               ("area", area, (m,)), ("velocity", velocity, (m, 3)),
+                               ("corners", corners, (mt, 3, 3)),
+                               ("pseudo_normals", pseudo_normals, (mt, 7, 3)),
+                               ("corner_velocity", corner_velocity, (mt, 3, 3))):
+            if np.shape(a) != shape or not np.isfinite(a).all():
+                raise WeirError(f"deform: {name} must be finite, of shape {shape}, "
+                                f"got {np.shape(a)}")
+        self._rest[0:3, particles] = np.asarray(points).T
+        self._rest[3:6, particles] = np.asarray(normals).T
+        self._rest[6, particles] = area
+        self._own_vel[:, particles] = np.asarray(velocity).T
+        self._tri_rest[triangles] = np.reshape(corners, (mt, 9))
+        self._tri_normal_rest[triangles] = np.reshape(pseudo_normals, (mt, 21))
+        self._tri_vel[triangles] = np.reshape(corner_velocity, (mt, 9))
 
     def move_bodies(self, pose, prev) -> None:
         """Place the moving solids for the next step: ``pose`` and ``prev``

@@ -50,12 +50,19 @@ class Inside:
         Per mesh, None (static) or time -> (R, t), the rigid move x -> R x + t
         from where the mesh was given (``weir.motion.Motion.pose``): the tests
         then take it where it is at the times they are given.
+    shape : sequence of callables or None, optional
+        Per mesh, None or time -> (nv, 3) its vertices then (a deforming
+        solid, ``weir.deform``): ``contains`` tests it in that shape;
+        ``crossed`` leaves it out, as a segment cannot be taken relative to
+        a surface that changes shape.
     """
 
     def __init__(self, meshes: Sequence["trimesh.Trimesh"], names: Sequence[str] | None = None,
-                 faces: Sequence[np.ndarray] | None = None, motion: Sequence[Any] | None = None):
+                 faces: Sequence[np.ndarray] | None = None, motion: Sequence[Any] | None = None,
+                 shape: Sequence[Any] | None = None):
         self.meshes = list(meshes)
         self.motion = list(motion) if motion is not None else [None] * len(self.meshes)
+        self.shape = list(shape) if shape is not None else [None] * len(self.meshes)
         self.faces = list(faces) if faces is not None else None
         if names is None:
             names = [m.metadata.get("name", f"mesh {i}") for i, m in enumerate(self.meshes, 1)]
@@ -98,11 +105,17 @@ class Inside:
         -------
         (n,) bool array
         """
+        import trimesh
+
         points = _points_array(points)
         inside = np.zeros(len(points), dtype=bool)
         for k, (test, bounds) in enumerate(zip(self.tests, self.bounds)):
             if test is None:
                 continue
+            if self.shape[k] is not None:  # deformed: tested as it is at that time
+                v = self.shape[k](time)
+                test = RayCrossings(trimesh.Trimesh(v, self.meshes[k].faces, process=False)).contains
+                bounds = np.array([v.min(axis=0), v.max(axis=0)])
             p = self._given(k, points, time)
             candidate = np.flatnonzero(~inside & np.all((p >= bounds[0])
                                                         & (p <= bounds[1]), axis=1))
@@ -134,7 +147,7 @@ class Inside:
                                if f.any() else None for m, f in zip(self.meshes, masks)]
         hit = np.zeros(len(start), dtype=bool)
         for k, (test, bounds) in enumerate(zip(self._crossings, self.bounds)):
-            if test is None:
+            if test is None or self.shape[k] is not None:
                 continue
             a, b = self._given(k, start, t0), self._given(k, end, t1)
             lo, hi = np.minimum(a, b), np.maximum(a, b)

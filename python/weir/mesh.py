@@ -5,6 +5,8 @@ checked and cleaned.
 builds its shape (``weir.shapes``), applies its placement
 (``transform_matrix``: scale, then rotation, then translation) and returns a
 clean mesh, or a ``MeshError`` naming the file and what is wrong with it.
+``pseudo_normals`` and ``surface_points`` serve the solids' keep-out and
+samples (``weir.solids``, ``weir.deform``).
 """
 from __future__ import annotations
 
@@ -69,6 +71,18 @@ def load_mesh(obstacle: Any, scene_dir: str | os.PathLike) -> "trimesh.Trimesh":
     mesh = _clean(vertices, faces, label)
     mesh.metadata["name"] = label
     return mesh
+
+
+def placed_vertices(obstacle: Any, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices (placed as ``load_mesh`` places them, m) and faces of
+    the mesh file ``path`` as the file lists them, nothing merged or
+    dropped: the frames of a deforming obstacle (``weir.deform``)."""
+    label = f"mesh file {path}"
+    vertices, faces = _check_arrays(_read_mesh(path, label), label)
+    vertices = _transform(vertices, obstacle)
+    if not np.isfinite(vertices).all():
+        raise MeshError(f"{label}: the transform makes vertex coordinates non-finite")
+    return vertices, faces
 
 
 def transform_matrix(scale: Sequence[float], rotation: Sequence[float],
@@ -216,3 +230,49 @@ def _clean(vertices: np.ndarray, faces: np.ndarray, label: str) -> "trimesh.Trim
     if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume < 0:
         mesh.invert()
     return mesh
+
+
+def pseudo_normals(mesh: Any) -> np.ndarray:
+    """(m, 7, 3) unit pseudo-normals of each face: its own, those of its
+    corners a, b, c (angle-weighted face normals around them) and those of
+    its edges ab, bc, ca (the sum of the faces' on them), which tell a point
+    inside from one outside wherever its closest surface point lies
+    (Baerentzen and Aanaes 2005)."""
+    return pseudo_normals_of(np.asarray(mesh.vertices, dtype=np.float64),
+                             np.asarray(mesh.faces), np.asarray(mesh.faces_unique_edges),
+                             len(mesh.edges_unique))
+
+
+def pseudo_normals_of(vertices: np.ndarray, faces: np.ndarray, face_edges: np.ndarray,
+                      nedges: int) -> np.ndarray:
+    """``pseudo_normals`` of the faces (m, 3) over ``vertices`` (nv, 3), with
+    each face's edges ab, bc, ca as indices (m, 3) into ``nedges`` edges: a
+    mesh whose vertices move and whose faces stay (``weir.deform``)."""
+    from trimesh.triangles import angles
+
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+    def unit(v: np.ndarray) -> np.ndarray:
+        length = np.linalg.norm(v, axis=-1, keepdims=True)
+        return v / np.where(length > 0, length, 1.0)
+
+    fn = unit(fn)
+    corner = np.zeros((len(vertices), 3))
+    np.add.at(corner, faces.ravel(), (angles(tri)[:, :, None] * fn[:, None, :]).reshape(-1, 3))
+    edge = np.zeros((nedges, 3))
+    np.add.at(edge, face_edges.ravel(), np.repeat(fn, 3, axis=0))
+    corners = unit(corner)[faces]                              # (m, 3, 3)
+    edges = unit(edge)[face_edges]                             # (m, 3, 3): ab, bc, ca
+    return np.concatenate([fn[:, None, :], corners, edges], axis=1)
+
+
+def surface_points(mesh: Any, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` area-uniform points on a mesh (stratified by face), and their faces."""
+    rng = np.random.default_rng(seed)
+    area = mesh.area_faces
+    per_face = np.floor(area / area.sum() * count + rng.random(len(area))).astype(np.int64)
+    faces = np.repeat(np.arange(len(area)), per_face)
+    root_u, v = np.sqrt(rng.random(len(faces))), rng.random(len(faces))
+    weights = np.stack([1.0 - root_u, root_u * (1.0 - v), root_u * v], axis=1)
+    return np.einsum("ij,ijk->ik", weights, mesh.triangles[faces]), faces

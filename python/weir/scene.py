@@ -116,8 +116,12 @@ class Scene:
 
     def input_files(self) -> list[str]:
         """The files the scene reads (fluid and obstacle meshes), resolved."""
+        from .deform import sequence_files
+
         return sorted({str(m.mesh) for m in self.fluid_meshes}
-                      | {str(o.mesh) for o in self.solids if o.mesh})
+                      | {str(o.mesh) for o in self.solids if o.mesh}
+                      | {str(f) for o in self.solids if o.mesh_sequence
+                         for f in sequence_files(o.mesh_sequence)})
 
     def mesh_fills(self) -> list[np.ndarray]:
         """Lattice indices (n_i, 3) of each fluid mesh's particles (``weir.fill``),
@@ -174,7 +178,7 @@ def _asdict(table: Any) -> dict[str, Any]:
     if isinstance(table, RigidBody):
         del out["keyframe"]
     elif isinstance(table, Obstacle):  # an animated one's place is its keyframes'
-        if table.moving:
+        if table.keyframe:
             del out["translation"], out["rotation"]
         else:
             del out["keyframe"]
@@ -342,10 +346,15 @@ def _resolve_meshes(obstacles: tuple[Obstacle, ...], path: Path | None,
         label = _label(table, i)
         if isinstance(obstacle, RigidBody):
             obstacle = _rigid(obstacle, label, path, i)
-        if obstacle.mesh is not None and obstacle.shape is not None:
-            _fail(path, f"{label} has both mesh = {_show(obstacle.mesh)} and shape = "
-                  f"{_show(obstacle.shape)}: give one of them")
+        given = [f"{k} = {_show(getattr(obstacle, k))}" for k in ("mesh", "shape", "mesh_sequence")
+                 if getattr(obstacle, k) is not None]
+        if len(given) > 1:
+            _fail(path, f"{label} has {'both ' if len(given) == 2 else ''}"
+                  f"{' and '.join(given)}: give one of them")
         obstacle = _keyframes(obstacle, label, path)
+        if obstacle.mesh_sequence is not None:
+            resolved.append(_sequence(obstacle, label, path, base))
+            continue
         if obstacle.shape is not None:
             resolved.append(obstacle)
             continue
@@ -366,6 +375,24 @@ def _rigid(body: RigidBody, label: str, path: Path | None, index: int) -> RigidB
         _fail(path, f"{label} needs one of density (kg/m^3) and mass (kg), "
               f"got {'both' if body.density > 0.0 else 'neither'}")
     return body if body.name else dataclasses.replace(body, name=f"rigid_body_{index}")
+
+
+def _sequence(obstacle: Obstacle, label: str, path: Path | None, base: Path) -> Obstacle:
+    """A deforming obstacle, its files found (``weir.deform``)."""
+    from .deform import SequenceError, sequence_files
+
+    if isinstance(obstacle, RigidBody):
+        _fail(path, f"{label} has a mesh_sequence: a rigid body keeps its shape; make it an "
+              "[[obstacle]]")
+    if obstacle.keyframe:
+        _fail(path, f"{label} has both a mesh_sequence and keyframes: the sequence's meshes "
+              "hold its motion; drop the keyframes")
+    pattern = str((base / obstacle.mesh_sequence).expanduser().resolve())
+    try:
+        sequence_files(pattern)
+    except SequenceError as e:
+        _fail(path, f"{label} {e}")
+    return dataclasses.replace(obstacle, mesh_sequence=pattern)
 
 
 def _keyframes(obstacle: Obstacle, label: str, path: Path | None) -> Obstacle:

@@ -37,6 +37,7 @@ around a rock holds water around the rock.
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Callable
 
@@ -45,7 +46,8 @@ import numpy as np
 from .boundary import sample_obstacle
 from .errors import WeirError
 from .inside import Inside
-from .mesh import load_mesh
+from .mesh import load_mesh, pseudo_normals
+from .mesh import surface_points as _surface_points
 from .tables import bound_tolerance
 
 #: An obstacle's samples must come within this many fluid spacings d of
@@ -98,6 +100,8 @@ class Solids:
         self._meshes: list | None = None
         self._inside: Inside | None = None
         self._nearest: dict[int, _ClosestPoints] = {}
+        self._motions: list | None = None
+        self._deformations: dict[int, Any] = {}
         self.rigid_poses: dict[int, list] = {}
         self._dt = float(scene.step_time)
         #: Fluid particles the last ``carve`` left out.
@@ -107,8 +111,17 @@ class Solids:
     def meshes(self) -> list:
         """The obstacles' surfaces in world coordinates (loaded once)."""
         if self._meshes is None:
-            self._meshes = [load_mesh(o, self.dir) for o in self.scene.solids]
+            self._meshes = [load_mesh(self._first_shape(o), self.dir) for o in self.scene.solids]
         return self._meshes
+
+    @staticmethod
+    def _first_shape(obstacle: Any) -> Any:
+        """The obstacle as ``load_mesh`` takes it: a deforming one's first file."""
+        if getattr(obstacle, "mesh_sequence", None) is None:
+            return obstacle
+        from .deform import sequence_files
+
+        return dataclasses.replace(obstacle, mesh=str(sequence_files(obstacle.mesh_sequence)[0]))
 
     @property
     def inside(self) -> Inside | None:
@@ -116,10 +129,13 @@ class Solids:
         an animated one's at its pose at the time given."""
         if self._inside is None and self.scene.solids:
             motions, body = self.motions, self.body_of
+            deforms = [self._deformation(i) for i in range(len(self.meshes))]
             self._inside = Inside(self.meshes, faces=[
                 self._reachable(m.triangles_center, m.face_normals, self._rigid(i))
                 for i, m in enumerate(self.meshes)],
-                motion=[self._motion(i, motions, body) for i in range(len(self.meshes))])
+                motion=[None if d else self._motion(i, motions, body)
+                        for i, d in enumerate(deforms)],
+                shape=[d.vertices if d else None for d in deforms])
         return self._inside
 
     def _motion(self, index: int, motions: list, body: dict[int, int]):
@@ -158,12 +174,47 @@ class Solids:
 
     @property
     def motions(self) -> list:
-        """The ``weir.motion.Motion`` of each animated obstacle: the first
-        bodies (``body_of``); the rigid bodies follow them."""
+        """The ``weir.motion.Motion`` of each animated obstacle, or its
+        ``weir.deform.Deformation`` if it deforms: the first bodies
+        (``body_of``); the rigid bodies follow them. Built once."""
         from .motion import Motion
 
-        return [Motion(self.scene.solids[i].keyframe) for i in self.body_of
-                if not self._rigid(i)]
+        if self._motions is None:
+            self._motions = [self._deformation(i) or Motion(self.scene.solids[i].keyframe)
+                             for i in self.body_of if not self._rigid(i)]
+        return self._motions
+
+    def _deformation(self, index: int):
+        """Solid ``index``'s ``weir.deform.Deformation``, None if it keeps its
+        shape (loaded once)."""
+        if getattr(self.scene.solids[index], "mesh_sequence", None) is None:
+            return None
+        if index not in self._deformations:
+            from .deform import Deformation
+
+            obstacle = self.scene.solids[index]
+            try:
+                d = Deformation(obstacle, self.meshes[index], self.scene.simulation.fps)
+            except WeirError as e:  # a file of the sequence
+                raise SolidError(f"{self.name(index)}: {e}") from e
+            stretch, worst = d.stretch()
+            s, fluid = self.scene.boundary_spacing(obstacle), 2.0 * self.r
+            if s * stretch > fluid * (1.0 + 1e-6):  # its samples would open holes (_check_coverage)
+                raise SolidError(
+                    f"{self.name(index)}: {worst} stretches its surface {stretch:.3g}-fold from "
+                    f"the first file, so boundary particles sampled {s:.3g} m apart there "
+                    f"would lie {s * stretch:.3g} m apart, more than the fluid spacing "
+                    f"{fluid:.3g} m, and let fluid through; set spacing = {fluid / stretch:.3g} "
+                    "or less on it")
+            self._deformations[index] = d
+        return self._deformations[index]
+
+    @property
+    def deforming(self) -> list[tuple[int, int, Any]]:
+        """(body number, solid index, Deformation) of each deforming obstacle,
+        its boundary particles attached after ``boundary``."""
+        return [(k, i, self._deformation(i)) for i, k in self.body_of.items()
+                if self._deformation(i) is not None]
 
     def bodies(self) -> tuple[np.ndarray, np.ndarray] | None:
         """For ``weir.core.Solver``: the body each boundary particle and each
@@ -173,8 +224,16 @@ class Solids:
         if not body:
             return None
         of = [body.get(i, -1) for i in range(len(self.scene.solids))]
+        deforms = np.zeros(len(body), dtype=np.int32)
+        deforms[[k for k, _, _ in self.deforming]] = 1
         return (np.repeat(of, self.counts).astype(np.int32),
-                np.repeat(of, self.tri_counts).astype(np.int32))
+                np.repeat(of, self.tri_counts).astype(np.int32), deforms)
+
+    def rows(self, index: int) -> tuple[slice, slice]:
+        """Solid ``index``'s boundary particles and surface triangles in the
+        order ``boundary`` and ``surface`` give them."""
+        p, t = np.cumsum([0] + self.counts), np.cumsum([0] + self.tri_counts)
+        return slice(int(p[index]), int(p[index + 1])), slice(int(t[index]), int(t[index + 1]))
 
     def _closest(self, index: int) -> "_ClosestPoints":
         """Closest points on obstacle ``index``'s reachable faces (built once:
@@ -221,7 +280,8 @@ class Solids:
         ``weir.rigid.World``."""
         body = self.body_of
         moving = [i for i in body if not self._rigid(i)]
-        return [(self.meshes[i], m) for i, m in zip(moving, self.motions)]
+        return [(self.meshes[i], m) for i, m in zip(moving, self.motions)
+                if self._deformation(i) is None]
 
     @property
     def statics(self) -> list:
@@ -230,6 +290,8 @@ class Solids:
 
     def _what(self, index: int) -> str:
         o = self.scene.solids[index]
+        if getattr(o, "mesh_sequence", None):
+            return f"mesh_sequence {o.mesh_sequence!r}"
         return f"shape {o.shape!r}" if getattr(o, "shape", None) else f"mesh {str(o.mesh)!r}"
 
     def boundary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -259,6 +321,9 @@ class Solids:
         self.counts = [len(p[0]) for p in parts]
         if not parts:
             return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
+        for i, part in enumerate(parts):
+            if self._deformation(i) is not None:  # they follow its triangles
+                self._deformation(i).attach(self.meshes[i], *part, self.r)
         points, normals, area = (np.concatenate(a) for a in zip(*parts))
         return points, normals, area
 
@@ -268,11 +333,13 @@ class Solids:
         outward pseudo-normals (``pseudo_normals``), (m,) whether each
         belongs to an open mesh (kept out of from both sides)."""
         parts = []
-        for mesh in self.meshes:
+        for i, mesh in enumerate(self.meshes):
             tri = np.asarray(mesh.triangles, dtype=np.float64)
             reach = 4.0 * self.r
             near = np.all((tri.max(axis=1) >= self.lo - reach)
                           & (tri.min(axis=1) <= self.hi + reach), axis=1)
+            if self._deformation(i) is not None:  # each step's triangles replace them all
+                near[:] = True
             parts.append((tri[near], pseudo_normals(mesh)[near],
                           np.full(int(near.sum()), not mesh.is_watertight)))
         self.tri_counts = [len(p[0]) for p in parts]
@@ -283,7 +350,7 @@ class Solids:
     def _prepared(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         obstacle = self.scene.solids[index]
         s = self.scene.boundary_spacing(obstacle)
-        raw, normals = sample_obstacle(obstacle, self.dir, s)
+        raw, normals = sample_obstacle(self._first_shape(obstacle), self.dir, s)
         points, normals, _ = self._on_reachable_faces(index, raw, normals)
         if len(points) == 0:
             raise SolidError(f"{self.name(index)} has no boundary particles inside the "
@@ -583,29 +650,6 @@ def _merged(points: np.ndarray, normals: np.ndarray, area: np.ndarray,
     return centre / total[:, None], normal, total
 
 
-def pseudo_normals(mesh: Any) -> np.ndarray:
-    """(m, 7, 3) unit pseudo-normals of each face: its own, those of its
-    corners a, b, c (angle-weighted face normals around them) and those of
-    its edges ab, bc, ca (the sum of the faces' on them), which tell a point
-    inside from one outside wherever its closest surface point lies
-    (Baerentzen and Aanaes 2005)."""
-    faces = np.asarray(mesh.faces)
-    fn = np.asarray(mesh.face_normals, dtype=np.float64)
-    corner = np.zeros((len(mesh.vertices), 3))
-    np.add.at(corner, faces.ravel(), (np.asarray(mesh.face_angles)[:, :, None]
-                                      * fn[:, None, :]).reshape(-1, 3))
-    edge = np.zeros((len(mesh.edges_unique), 3))
-    np.add.at(edge, np.asarray(mesh.faces_unique_edges).ravel(), np.repeat(fn, 3, axis=0))
-
-    def unit(v: np.ndarray) -> np.ndarray:
-        length = np.linalg.norm(v, axis=-1, keepdims=True)
-        return v / np.where(length > 0, length, 1.0)
-
-    corners = unit(corner)[faces]                              # (m, 3, 3)
-    edges = unit(edge)[np.asarray(mesh.faces_unique_edges)]    # (m, 3, 3): ab, bc, ca
-    return np.concatenate([fn[:, None, :], corners, edges], axis=1)
-
-
 class _ClosestPoints:
     """Closest points on some faces of a mesh (a bool mask), and the normals
     of those faces, for points within about ``reach`` of them: the exact
@@ -640,14 +684,3 @@ class _ClosestPoints:
         best = np.argmin(gap, axis=1)
         rows = np.arange(len(points))
         return c[rows, best], self.mesh.face_normals[candidates[rows, best]]
-
-
-def _surface_points(mesh: Any, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` area-uniform points on a mesh (stratified by face), and their faces."""
-    rng = np.random.default_rng(seed)
-    area = mesh.area_faces
-    per_face = np.floor(area / area.sum() * count + rng.random(len(area))).astype(np.int64)
-    faces = np.repeat(np.arange(len(area)), per_face)
-    root_u, v = np.sqrt(rng.random(len(faces))), rng.random(len(faces))
-    weights = np.stack([1.0 - root_u, root_u * (1.0 - v), root_u * v], axis=1)
-    return np.einsum("ij,ijk->ik", weights, mesh.triangles[faces]), faces

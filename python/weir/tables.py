@@ -261,6 +261,10 @@ class Obstacle(Placement):
     keyframe : tuple of Keyframe
         Two or more make it an animated obstacle (``weir.motion``); its
         translation and rotation are then its pose at t = 0.
+    mesh_sequence : str or None
+        A deforming obstacle (``weir.deform``): a mesh file per frame, the
+        run of ``#`` in the name standing for the frame number; relative to
+        the scene file, stored resolved. Instead of ``mesh`` or ``shape``.
     """
 
     mesh: str | None = schema.key(schema.string, None)
@@ -270,11 +274,12 @@ class Obstacle(Placement):
     spacing: float = schema.key(schema.number, 0.0, schema.at_least(0))
     seed: int = schema.key(schema.integer, 0, schema.at_least(0))
     keyframe: tuple = schema.key(tables, ())
+    mesh_sequence: str | None = schema.key(schema.string, None)
 
     @property
     def moving(self) -> bool:
-        """Whether keyframes move it."""
-        return len(self.keyframe) > 0
+        """Whether keyframes move it or it deforms."""
+        return len(self.keyframe) > 0 or self.mesh_sequence is not None
 
 
 @dataclass(frozen=True, kw_only=True)
