@@ -259,6 +259,45 @@ def test_an_animated_obstacle_moves_through_the_water(bpy_scene, blender, tmp_pa
 
 
 @pytest.mark.slow
+def test_a_deforming_obstacle_becomes_a_mesh_sequence(bpy_scene, blender, tmp_path):
+    """A shape key that widens a wall by a fifth: a mesh file per frame from
+    the frame before the first (t = 0), each the evaluated mesh then; an
+    earlier export's longer sequence does not linger."""
+    bpy = bpy_scene
+    cache = tmp_path / "cache"
+    domain, fluid, torus = _liquid_scene(bpy, cache, frames=4)
+    bpy.data.objects.remove(torus)
+    wall = _box(bpy, "Wall", (0.3, 0.05, 0.0), (0.4, 0.25, 0.3))
+    wall.weir.role = "OBSTACLE"
+    wall.shape_key_add(name="Basis")
+    grow = wall.shape_key_add(name="Grow")
+    for point in grow.data:
+        if point.co.x > 0:
+            point.co.x += 0.2  # of the unit cube scaled to 0.1 m: 2 cm wider
+    for frame, value in ((0, 0.0), (4, 1.0)):
+        grow.value = value
+        grow.keyframe_insert("value", frame=frame)
+    stale = cache / "input" / "obstacle_Wall_0009.obj"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("v 0 0 0\n")
+    states = _bake(bpy, blender, domain)
+    assert states[-1].status == "complete", domain.weir.bake_message
+    scene = tomllib.loads((cache / "input" / "scene.toml").read_text())
+    assert scene["obstacle"] == [{"mesh_sequence": "obstacle_Wall_####.obj"}]
+    files = sorted((cache / "input").glob("obstacle_Wall_*.obj"))
+    assert [f.name for f in files] == [f"obstacle_Wall_{k:04d}.obj" for k in range(5)]
+    for k in (0, 4):
+        written = np.loadtxt(files[k], usecols=(1, 2, 3), comments="f")
+        bpy.context.scene.frame_set(k)
+        evaluated = wall.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+        world = np.array([list(wall.matrix_world @ v.co) for v in evaluated.vertices])
+        np.testing.assert_allclose(written, world, atol=1e-6)
+        assert written[:, 0].max() == pytest.approx(0.4 + 0.02 * k / 4, abs=1e-6)
+    rows = [json.loads(line) for line in (cache / "frames.jsonl").read_text().splitlines()]
+    assert [r["stats"]["leaks"] for r in rows if "stats" in r] == [0, 0, 0, 0]
+
+
+@pytest.mark.slow
 def test_a_rigid_body_floats_and_playback_follows_it(bpy_scene, blender, tmp_path):
     """A Rigid Body cube dropped onto the water: the scene gets a
     [[rigid_body]] from the object, and at each baked frame the object sits

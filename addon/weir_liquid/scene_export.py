@@ -67,23 +67,49 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     os.replace(temporary, path)
 
 
-def obstacle_keyframes(scene: bpy.types.Scene, obj: bpy.types.Object, first: int, last: int,
-                       fps: float, unit: float) -> list[dict]:
-    """The rigid motion of ``obj`` over frames first..last (object animation,
-    parenting, constraints: its evaluated world transform) as
-    ``[[obstacle.keyframe]]`` tables, one per frame at (frame - first) / fps,
-    from its pose at ``first``, where its mesh is written; none if it does
-    not move."""
-    import mathutils
+def obstacle_motion(scene: bpy.types.Scene, obj: bpy.types.Object, first: int, last: int,
+                    unit: float) -> tuple[list[np.ndarray], list[np.ndarray] | None, np.ndarray]:
+    """The evaluated world transform of ``obj`` at each frame first..last
+    (object animation, parenting, constraints), and, if its shape changes
+    too (armature, shape keys, modifiers, a changing scale), its world
+    vertices at each frame (metres), else None; and its triangles.
 
+    Raises
+    ------
+    ExportError
+        Its vertex count changes (a modifier that remeshes it)."""
     current = scene.frame_current
-    matrices = []
+    matrices, shapes = [], []
     try:
         for frame in range(first, last + 1):
             scene.frame_set(frame)
             matrices.append(np.array(obj.matrix_world, dtype=np.float64))
+            shapes.append(world_triangles(obj, bpy.context.evaluated_depsgraph_get(), unit))
     finally:
         scene.frame_set(current)
+    for k, (v, f) in enumerate(shapes[1:], 1):
+        if v.shape != shapes[0][0].shape or not np.array_equal(f, shapes[0][1]):
+            raise ExportError(f"Obstacle object {obj.name!r} has {len(v)} vertices at frame "
+                              f"{first + k} and {len(shapes[0][0])} at frame {first}: a "
+                              "deforming obstacle must keep its vertices; apply or remove the "
+                              "modifier that remeshes it")
+    start = matrices[0]
+    rigid = [(m @ np.linalg.inv(start))[:3, :3] for m in matrices]
+    # its shape in its own frame, and whether its transform only moves and turns
+    local = [(v / unit - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T
+             for (v, _), m in zip(shapes, matrices)]
+    if all(np.allclose(t @ t.T, np.eye(3), atol=1e-5) for t in rigid) and all(
+            np.allclose(x, local[0], rtol=0.0, atol=1e-7) for x in local):
+        return matrices, None, shapes[0][1]
+    return matrices, [v for v, _ in shapes], shapes[0][1]
+
+
+def obstacle_keyframes(matrices: list[np.ndarray], fps: float, unit: float) -> list[dict]:
+    """The rigid motion of world transforms ``matrices`` (one per frame,
+    the first at t = 0, where the mesh is written) as ``[[obstacle.keyframe]]``
+    tables, one per frame at k / fps; none if it does not move."""
+    import mathutils
+
     start = matrices[0]
     if all(np.allclose(m, start, rtol=0.0, atol=1e-9) for m in matrices):
         return []
@@ -91,10 +117,6 @@ def obstacle_keyframes(scene: bpy.types.Scene, obj: bpy.types.Object, first: int
     for k, m in enumerate(matrices[1:], 1):
         move = m @ np.linalg.inv(start)
         turn = move[:3, :3]
-        if not np.allclose(turn @ turn.T, np.eye(3), atol=1e-5):
-            raise ExportError(f"Obstacle object {obj.name!r} changes its size or shape at frame "
-                              f"{first + k}: an animated obstacle may only move and turn; keep "
-                              "its scale fixed")
         euler = mathutils.Matrix(turn.tolist()).to_euler("XYZ")
         keys.append({"time": single(k / fps),
                      "translation": [single(v * unit) for v in move[:3, 3]],
@@ -168,8 +190,21 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
     # The cache's frame 1 (t = 1 / fps) shows at frame_start, so the bake
     # starts (t = 0) at the frame before it: every mesh as it is then.
     zero = s.frame_start - 1
-    motion = {obj.name: obstacle_keyframes(scene, obj, zero, s.frame_end, fps, unit)
-              for obj in obstacles}
+    motion, sequences = {}, {}
+    for obj in obstacles:
+        matrices, shapes, faces = obstacle_motion(scene, obj, zero, s.frame_end, unit)
+        if shapes is None:
+            motion[obj.name] = obstacle_keyframes(matrices, fps, unit)
+            continue
+        # deforming: a mesh file per frame from t = 0 (weir.deform)
+        digits = max(4, len(str(len(shapes) - 1)))
+        stem = f"obstacle_{_safe(obj.name)}_"
+        for old in folder.glob(f"{stem}*.obj"):  # an earlier export's, maybe longer
+            if re.fullmatch(re.escape(stem) + r"\d+\.obj", old.name):
+                old.unlink()
+        for k, vertices in enumerate(shapes):
+            write_obj(folder / f"{stem}{k:0{digits}d}.obj", vertices, faces)
+        sequences[obj.name] = stem + "#" * digits + ".obj"
     entries = {"fluid_mesh": [], "obstacle": [], "rigid_body": []}
     current = scene.frame_current
     scene.frame_set(zero)
@@ -180,6 +215,9 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
         for kind, objects in (("fluid_mesh", fluids), ("obstacle", obstacles),
                               ("rigid_body", bodies)):
             for obj in objects:
+                if obj.name in sequences:
+                    entries[kind].append({"mesh_sequence": sequences[obj.name]})
+                    continue
                 name = f"{kind}_{_safe(obj.name)}.obj"
                 vertices, faces = world_triangles(obj, depsgraph, unit)
                 if not len(faces):
