@@ -199,7 +199,7 @@ static void nie_moved(weir_sim *s)
     const weir_boundary *b = &s->bnd;
     float *box = s->body_box;
     group_boxes(s, box);
-#pragma omp parallel for num_threads(boundary_threads(s)) schedule(dynamic, WEIR_CHUNK)
+#pragma omp parallel for num_threads(s->threads) schedule(dynamic, WEIR_CHUNK)
     for (int64_t i = 0; i < b->n; i++) {
         const int32_t o = s->bsrc[i], k = b->body[o];
         if (k >= 0 && may_differ(s, box, i, k))  /* the others keep their mass as set */

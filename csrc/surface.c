@@ -251,11 +251,10 @@ static inline void start_for(const weir_sim *s, int64_t t, const float *x0, floa
         body_carry(s, k, x0, y);
     else
         memcpy(y, x0, 3 * sizeof(float));
-    if (k >= 0 && s->bnd.tri_vel) {  /* a deforming solid: x0 moved as its surface there */
-        float u[3] = {0.0f, 0.0f, 0.0f}, dt = (float)s->prm.time_step;
-        tri_own_velocity(s, t, x0, u);
+    if (k >= 0 && s->bnd.tri_vel) {  /* a deforming solid: x0 moved as the triangle did */
+        const float *va = s->bnd.tri_vel + 9 * t, dt = (float)s->prm.time_step / 3.0f;
         for (int c = 0; c < 3; c++)
-            y[c] += u[c] * dt;
+            y[c] += (va[c] + va[3 + c] + va[6 + c]) * dt;
     }
 }
 

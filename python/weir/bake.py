@@ -29,7 +29,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from . import __version__, assemble, folder, manifest, motion, solids, state
+from . import __version__, assemble, deform, folder, manifest, motion, solids, state
 from .atomic import write_atomic
 from .clock import duration, now
 from .errors import SimulationError, WeirError
@@ -441,12 +441,7 @@ class _Bake:
         before (weir.rigid)."""
         end, start = self.steps * dt, (self.steps - 1) * dt
         pose, prev = motion.poses(self.motions, end), motion.poses(self.motions, start)
-        for d, (particles, triangles) in self.deforming:  # their shapes (weir.deform)
-            points, normals, area = d.particles(end)
-            corners, pseudo = d.triangles(end)
-            self.solver.deform(particles, points, normals, area,
-                               (points - d.particles(start)[0]) / dt, triangles, corners, pseudo,
-                               (corners - d.triangles(start)[0]) / dt)
+        deform.shape_solver(self.solver, self.deforming, end, dt)
         if self.world is not None:
             before = self.world.pose
             self.world.step(self.forces[-1] if self.forces

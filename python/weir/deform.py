@@ -130,6 +130,7 @@ class Deformation:
         self.files = files
         self.edge_ends = np.asarray(mesh.edges_unique)
         self.triangle = None  # set by attach
+        self._last = None
 
     def stretch(self) -> tuple[float, Path]:
         """The most any edge of the first file is lengthened in another, as
@@ -198,10 +199,29 @@ class Deformation:
 
     def particles(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The attached particles at ``time``: (n, 3) positions, (n, 3) unit
-        normals and (n,) the areas they stand for, scaled as their triangles'."""
-        tri = self.vertices(time)[self.faces[self.triangle]]
-        frame = _frames(tri)
+        normals and (n,) the areas they stand for, scaled as their triangles'.
+        The last answer is kept: a step's start is the step before's end."""
+        if self._last is not None and self._last[0] == time:
+            return self._last[1]
+        faces = self.vertices(time)[self.faces]  # each face's frame once, then per particle
+        tri, frame = faces[self.triangle], _frames(faces)[self.triangle]
         points = np.einsum("pi,pij->pj", self.bary, tri)
         points += np.einsum("pi,pij->pj", self.offset, frame)
         normals = _unit(np.einsum("pi,pij->pj", self.normal, frame))
-        return points, normals, self.area * _areas(tri) / self.area0
+        self._last = (time, (points, normals, self.area * _areas(faces)[self.triangle] / self.area0))
+        return self._last[1]
+
+
+def shape_solver(solver: Any, deforming: list, end: float, dt: float) -> None:
+    """Give ``solver`` (weir.core.Solver) the shapes of its deforming bodies
+    for the step from ``end - dt`` to ``end`` (s): ``deforming`` holds each
+    one's Deformation and its (particles, triangles) rows
+    (``weir.solids.Solids.rows``)."""
+    start = end - dt
+    for d, (particles, triangles) in deforming:
+        before = d.particles(start)[0]
+        points, normals, area = d.particles(end)
+        corners, pseudo = d.triangles(end)
+        solver.deform(particles, points, normals, area, (points - before) / dt,
+                      triangles, corners, pseudo,
+                      (corners - d.vertices(start)[d.faces]) / dt)
