@@ -10,7 +10,7 @@
 #define WEIR_CHUNK 1024         /* particles per unit of work handed to a free thread */
 #define WEIR_BRICK 4            /* cells per axis of a brick, the solve's unit of work */
 #define WEIR_HALO_MAX 65536     /* particles in a brick's halo: 16-bit neighbour indices */
-#define WEIR_HALO_ROWS 6        /* float rows of a thread's halo copy */
+#define WEIR_HALO_ROWS 8        /* float rows of a thread's halo copy */
 #define WEIR_HALO_SPAN (WEIR_BRICK + 2)  /* cells per axis of a brick's halo */
 
 typedef struct {

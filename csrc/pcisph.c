@@ -23,7 +23,8 @@
  * methods", Journal of Computational Physics 82(1), 1989, pp. 1-15),
  * a_i = eps/dt sum_j m/rho0 (v_j - v_i) W_ij, applied as a non-pressure
  * acceleration (not Nie et al. eq. (4): the cubic spline's Laplacian
- * changes sign inside the support).
+ * changes sign inside the support); the sum runs over the solids' boundary
+ * particles too, with their masses and velocities (boundary_xsph).
  * Integration: leap-frog (kick-drift): v += dt a; x += dt v.
  * The density error is the mean over particles of max(rho* - rho0, 0)/rho0:
  * free-surface particles (rho* < rho0) count as zero error, so they cannot
@@ -130,6 +131,40 @@ static void boundary_halo(const weir_sim *s, int64_t a, float *dst)
     }
 }
 
+/* XSPH over the solids' boundary particles of halo copy bx (rows x, y, z,
+ * mass, body, then vx, vy, vz if moved; bc apart): sum_k (m_k / m)
+ * (v_k - v_i) W_ik into s3, the fluid particle's own term of the velocity
+ * average, with each solid as the fluid it stands for moving as the solid
+ * does, so that a moving wall drags the fluid beside it. A moving body
+ * takes the reaction, -m c (m_k / m) (v_k - v_i) W_ik at x_k (c the
+ * XSPH factor), into acc. */
+static inline void boundary_xsph(const weir_sim *s, const float *bx, int64_t bc,
+                                 const uint16_t *nb, int32_t k0, int32_t k1, float xi, float yi,
+                                 float zi, const float vi[3], float c, double *acc, float s3[3])
+{
+    const float *by = bx + bc, *bz = by + bc, *bm = bz + bc, *bb = bm + bc, *bu = bb + bc;
+    const float inv_m = (float)(1.0 / s->prm.mass);
+    const int moved = s->moving;
+    for (int32_t q = k0; q < k1; q++) {
+        int32_t j = nb[q];
+        float dx = xi - bx[j], dy = yi - by[j], dz = zi - bz[j];
+        float w = kernel_w(&s->ker, sqrtf(dx * dx + dy * dy + dz * dz)) * bm[j] * inv_m;
+        float u[3] = {0.0f, 0.0f, 0.0f};
+        if (moved)
+            for (int e = 0; e < 3; e++)
+                u[e] = bu[e * bc + j];
+        float d[3] = {w * (u[0] - vi[0]), w * (u[1] - vi[1]), w * (u[2] - vi[2])};
+        s3[0] += d[0];
+        s3[1] += d[1];
+        s3[2] += d[2];
+        int32_t k = moved ? (int32_t)bb[j] : -1;
+        if (k >= 0) {
+            double f = -(double)s->prm.mass * c;
+            add_force(acc + 6 * k, bx[j], by[j], bz[j], f * d[0], f * d[1], f * d[2]);
+        }
+    }
+}
+
 /* The reaction on the moving solids to fluid particle i's boundary force
  * (Nie et al. eq. (9) in the symmetric form, scale = m_i (p_i + p_w) /
  * rho0^2; g NULL), or to its hydrostatic support by them (boundary_support
@@ -220,8 +255,11 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
         for (int64_t a = 0; a < g->nact; a++) {
             halo_copy(&s->nl, a, p->pos, n, 3, hx);
             halo_copy(&s->nl, a, p->vel, n, 3, hu);
-            if (boff[g->act_first[a]] < boff[g->act_first[a + 1]])
+            if (boff[g->act_first[a]] < boff[g->act_first[a + 1]]) {
                 boundary_halo(s, a, bx);
+                if (s->moving)
+                    halo_copy(&s->bnl, a, s->bnd.vel, s->bnd.n, 3, bx + 5 * bc);
+            }
             if (s->moving)
                 memset(s->body_acc_ext + 6 * s->bnd.nbody * a, 0,
                        sizeof(double) * 6 * (size_t)s->bnd.nbody);
@@ -229,6 +267,12 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
                 float sum[6], sup[3];
                 xsph_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first, &ker, sum);
+                if (boff[i + 1] > boff[i]) {
+                    const float vi[3] = {p->vel[i], p->vel[n + i], p->vel[2 * n + i]};
+                    boundary_xsph(s, bx, bc, bnb, boff[i], boff[i + 1], x[i], y[i], z[i], vi,
+                                  c, s->moving ? s->body_acc_ext + 6 * s->bnd.nbody * a : NULL,
+                                  sum);
+                }
                 sup[0] = sup[1] = sup[2] = 0.0f;  /* the walls' own: in pressure_accel */
                 boundary_support(bx, bc, bnb, boff[i], boff[i + 1], x[i], y[i], z[i], grav,
                                  inv_rho0, &ker, sup);

@@ -127,8 +127,8 @@ def free_level(out, frame, width):
 def test_a_growing_solid_pushes_the_water_up_and_none_enters_it(tmp_path, method):
     """The box doubles its width in the water: the level rises as the volume
     it takes says, against the same tank with the box as it starts. Measured
-    at 0.6 s: the water's volume within 0.9 % (nie) and 0.4 % (ihmsen) of
-    the static tank's, its level 6.2 mm (7.0 mm) higher for 7.5 mm expected
+    at 0.6 s: the water's volume within 1.0 % (nie) and 0.5 % (ihmsen) of
+    the static tank's, its level 6.0 mm (6.8 mm) higher for 7.5 mm expected
     (the waves still running); nothing inside it in any frame."""
     out = tmp_path / "out"
     bake(growing(tmp_path, method=method), out, progress=False)

@@ -118,6 +118,52 @@ def test_the_core_moves_the_boundary_with_its_masses(tmp_path):
     assert np.allclose(np.linalg.norm(sim.boundary_normal, axis=0), 1.0, atol=1e-6)
 
 
+SLIDE = """
+[simulation]
+particle_radius = 0.01
+time_step = 0.001
+fps = 25
+frames = 10
+threads = 2
+[container]
+min = [0.0, 0.0, 0.0]
+max = [1.0, 0.3, 0.3]
+[[fluid_box]]
+min = [0.0, 0.0, 0.04]
+max = [1.0, 0.3, 0.14]
+[[obstacle]]                 # a slab on the floor sliding along x at 0.5 m/s
+shape = "box"
+scale = [0.6, 0.3, 0.04]
+[[obstacle.keyframe]]
+time = 0.0
+translation = [0.3, 0.15, 0.02]
+[[obstacle.keyframe]]
+time = 0.8
+translation = [0.7, 0.15, 0.02]
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nie", "ihmsen"])
+def test_a_sliding_solid_drags_the_water_beside_it(tmp_path, method):
+    """The viscosity sees the solid's velocity: after 0.4 s the water within
+    3 spacings above the slab moves with it at 0.19 m/s (0.21 with the
+    baseline), the water at the top at 0.09 (0.11); with no viscous term at
+    solids it was 0.10 (0.13 with the baseline's friction alone)."""
+    path = tmp_path / "scene.toml"
+    path.write_text(SLIDE)
+    out = tmp_path / "out"
+    bake(load_scene(path, {"simulation": {"method": method}}), out, progress=False)
+    from weir.ply import read_ply
+
+    d = read_ply(out / "frame_0010.ply")
+    over = np.abs(d["x"] - 0.5) < 0.2  # over the slab's middle, which is at x = 0.5 m then
+    near, top = d["vx"][over & (d["z"] < 0.07)].mean(), d["vx"][over & (d["z"] > 0.1)].mean()
+    assert 0.16 < near < 0.25 and top < near
+    frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert [f["stats"]["leaks"] for f in frames] == [0] * 10
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["nie", "ihmsen"])
 @pytest.mark.parametrize("sampling", ["even", "random"])

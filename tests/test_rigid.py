@@ -61,8 +61,8 @@ def level(out, frame, bottom):
 def test_a_light_box_floats_at_its_draft(tmp_path):
     """Density 500: half its height under water, upright, the fluid's force
     its weight. Measured (released with 0.025 m under water): a draft of
-    0.055 m at 1 s, 0.0498 at 2 s as its heave dies down (0.012 m/s left),
-    a tilt of 1.6 degrees, the fluid's force 19.49 N for its 19.62 N
+    0.055 m at 1 s, 0.0499 at 2 s as its heave dies down (0.011 m/s left),
+    a tilt of 2.2 degrees, the fluid's force 19.50 N for its 19.62 N
     weight."""
     out, _ = run(tmp_path, 500.0, 0.225)
     body = bodies(out, 50)[0]
@@ -143,7 +143,7 @@ density = 2000.0
 def test_an_animated_obstacle_pushes_a_rigid_body(tmp_path):
     """The paddle is a kinematic body in Bullet's world. Measured: the box
     waits until the paddle reaches it at 0.2 s, then goes with it, 2.5 mm
-    ahead, at 0.500 m/s from 0.28 to 0.6 s (0.44-0.51 at the frames, as the
+    ahead, at 0.500 m/s from 0.28 to 0.6 s (0.45-0.50 at the frames, as the
     water it pushes kicks it); resumed, it writes the same bytes."""
     path = tmp_path / "scene.toml"
     path.write_text(PUSHED)
