@@ -502,6 +502,24 @@ def test_a_blow_up_at_the_obstacles_names_them_and_the_fix(scene_dict, write_sce
         bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
 
 
+def test_the_baseline_shut_in_under_a_slab_is_told_the_method_not_the_sampling(
+        scene_dict, write_scene, tmp_path):
+    """One layer of water 2r deep under a slab, evenly sampled: the baseline
+    cannot decompress it (150 m/s at step 1; the paper's method rests
+    there, test_boundary_physics), so the advice is the method alone."""
+    from weir.errors import SimulationError
+    scene_dict["simulation"].update(method="ihmsen", particle_radius=0.0125, time_step=0.001)
+    scene_dict["container"]["max"] = [0.5, 0.3, 0.4]
+    scene_dict["fluid_box"] = [{"min": [0.0, 0.0, 0.0], "max": [0.5, 0.3, 0.15]}]
+    scene_dict["obstacle"] = [{"shape": "box", "scale": [0.2, 0.3, 0.1],
+                               "translation": [0.25, 0.15, 0.075]}]
+    with pytest.raises(SimulationError) as e:
+        bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
+    assert "the fluid next to the obstacles starts compressed" in str(e.value)
+    assert 'use method = "nie" (the baseline cannot relieve fluid shut in' in str(e.value)
+    assert "sampling" not in str(e.value)
+
+
 DAM_BREAK = ROOT / "presets" / "scenes" / "dam_break.toml"
 
 

@@ -464,9 +464,15 @@ class _Bake:
         near, avg = self.first_near
         if (self.steps <= STARTING_STEPS and near > STARTING_COMPRESSION
                 and near > 5.0 * avg):
-            fix = ('sampling = "even" or method = "nie" (the baseline\'s masses follow an '
-                   'irregular sampling)' if p.method == "ihmsen"
-                   else 'sampling = "even" or a larger obstacle spacing')
+            even = all(o.sampling == "even" for o in self.scene.solids)
+            if p.method == "ihmsen":
+                fix = ('method = "nie" (the baseline cannot relieve fluid shut in against its '
+                       'solids, one layer under a slab: its boundary force acts outside the '
+                       'pressure loop)' if even else 'sampling = "even" or method = "nie" (the '
+                       'baseline\'s masses follow an irregular sampling)')
+            else:
+                fix = ("a larger obstacle spacing" if even
+                       else 'sampling = "even" or a larger obstacle spacing')
             return (f"{what}; the fluid next to the obstacles starts compressed "
                     f"({100 * near:.3g} % on average in the first step): their boundary "
                     f"particles stand for too much fluid there; use {fix}")
