@@ -64,8 +64,7 @@ def setup(text: str, folder: Path, name: str):
     path.write_text(text)
     scene = load_scene(path)
     s = assemble.start(scene)
-    rows = [(d, s.solids.rows(i)) for _, i, d in s.solids.deforming]
-    return s.solver, s.solids.motions, rows, scene.simulation.time_step
+    return s.solver, s.solids.motions, s.solids.deforming, scene.simulation.time_step
 
 
 def run(sim, motions, rows, dt, steps, first):

@@ -57,7 +57,7 @@ def test_the_boundary_follows_the_surface_with_its_velocity(tmp_path):
     grows, their normals its faces', the area each stands for stretched as
     its face, and they move at the velocity of the surface where they are."""
     setup = assemble.start(growing(tmp_path))
-    (_, _, d), = setup.solids.deforming
+    (d, _), = setup.solids.deforming
     p0, n0, a0 = d.particles(0.0)
 
     def depth(p, t):

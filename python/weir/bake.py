@@ -258,8 +258,7 @@ class _Bake:
                                      voxel_size=o.voxel_size, fps=scene.simulation.fps)
         self.inside = obstacles.inside if obstacles is not None else None
         self.motions = obstacles.motions if obstacles is not None else []
-        self.deforming = [(d, obstacles.rows(i)) for _, i, d in obstacles.deforming] \
-            if obstacles is not None else []
+        self.deforming = obstacles.deforming if obstacles is not None else []
         self.world = None  # Bullet's, for the rigid bodies (weir.rigid)
         self.forces: list[np.ndarray] = []  # the fluid's on them, every step
         if scene.rigid_bodies:

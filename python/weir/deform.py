@@ -214,9 +214,8 @@ class Deformation:
 
 def shape_solver(solver: Any, deforming: list, end: float, dt: float) -> None:
     """Give ``solver`` (weir.core.Solver) the shapes of its deforming bodies
-    for the step from ``end - dt`` to ``end`` (s): ``deforming`` holds each
-    one's Deformation and its (particles, triangles) rows
-    (``weir.solids.Solids.rows``)."""
+    for the step from ``end - dt`` to ``end`` (s): ``deforming`` as
+    ``weir.solids.Solids.deforming`` gives it."""
     start = end - dt
     for d, (particles, triangles) in deforming:
         before = d.particles(start)[0]

@@ -210,10 +210,11 @@ class Solids:
         return self._deformations[index]
 
     @property
-    def deforming(self) -> list[tuple[int, int, Any]]:
-        """(body number, solid index, Deformation) of each deforming obstacle,
-        its boundary particles attached after ``boundary``."""
-        return [(k, i, self._deformation(i)) for i, k in self.body_of.items()
+    def deforming(self) -> list[tuple[Any, tuple[slice, slice]]]:
+        """Each deforming obstacle's Deformation, its boundary particles
+        attached, and its ``rows``, for ``weir.deform.shape_solver`` (after
+        ``boundary`` and ``surface``)."""
+        return [(self._deformation(i), self.rows(i)) for i in self.body_of
                 if self._deformation(i) is not None]
 
     def bodies(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -225,7 +226,7 @@ class Solids:
             return None
         of = [body.get(i, -1) for i in range(len(self.scene.solids))]
         deforms = np.zeros(len(body), dtype=np.int32)
-        deforms[[k for k, _, _ in self.deforming]] = 1
+        deforms[[k for i, k in body.items() if self._deformation(i) is not None]] = 1
         return (np.repeat(of, self.counts).astype(np.int32),
                 np.repeat(of, self.tri_counts).astype(np.int32), deforms)
 
