@@ -106,6 +106,43 @@ weir_sim *weir_sim_new(const weir_params *params, int64_t capacity)
     return s;
 }
 
+/* Grow every per-particle scratch array to hold capacity particles; their
+ * contents are rebuilt each step, except bnl.offsets, zero without a boundary. */
+int weir_sim_reserve(weir_sim *s, int64_t capacity)
+{
+    if (capacity <= s->capacity)
+        return 0;
+    if (capacity > INT32_MAX - 1) {
+        weir_set_error("particle count %lld out of range", (long long)capacity);
+        return 1;
+    }
+    int64_t sums = capacity / WEIR_CHUNK + 1;
+    sums = s->grid.nbricks + 1 > sums ? s->grid.nbricks + 1 : sums;
+    int32_t *key = realloc(s->grid.key, sizeof(int32_t) * capacity);
+    if (key)
+        s->grid.key = key;
+    int32_t *perm = key ? realloc(s->grid.perm, sizeof(int32_t) * capacity) : NULL;
+    if (perm)
+        s->grid.perm = perm;
+    int32_t *off = perm ? realloc(s->nl.offsets, sizeof(int32_t) * (capacity + 1)) : NULL;
+    if (off)
+        s->nl.offsets = off;
+    int32_t *boff = off ? realloc(s->bnl.offsets, sizeof(int32_t) * (capacity + 1)) : NULL;
+    if (boff) {
+        s->bnl.offsets = boff;
+        memset(boff + s->capacity + 1, 0, sizeof(int32_t) * (capacity - s->capacity));
+    }
+    double *cs = boff ? realloc(s->chunk_sums, sizeof(double) * 4 * sums) : NULL;
+    if (cs)
+        s->chunk_sums = cs;
+    if (!cs) {
+        weir_set_error("out of memory for %lld particles", (long long)capacity);
+        return 1;
+    }
+    s->capacity = capacity;
+    return 0;
+}
+
 void weir_sim_free(weir_sim *s)
 {
     if (!s)

@@ -133,6 +133,8 @@ const char *weir_last_error(void);
 const char *weir_method_name(int32_t method);
 weir_sim *weir_sim_new(const weir_params *params, int64_t capacity);
 void weir_sim_free(weir_sim *sim);
+/* Room for capacity particles (a weir_particles n up to it); never shrinks. */
+int weir_sim_reserve(weir_sim *sim, int64_t capacity);
 double weir_sim_delta(const weir_sim *sim);
 /* mu [kg/m^2]: the mass per area of a sheet that reads as the missing lattice layer */
 double weir_sim_sheet_mass(const weir_sim *sim);

@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import SimulationError, WeirError
 from .export import check_export
+from .flow import Flow, solver_box
 from .scene import Scene
 from .tables import clipped_box
 from .schema import fail
@@ -49,13 +50,18 @@ class Estimate:
         Fluid particles before the obstacles displace any.
     memory : int
         Bytes of memory the bake will need at most.
+    emitted : int
+        The most particles the emitters can add (``weir.flow``).
     """
 
     particles: int
     memory: int
+    emitted: int = 0
 
     def __str__(self) -> str:
-        return f"{self.particles:,} fluid particles, about {_gigabytes(self.memory)} of memory"
+        more = f" (and up to {self.emitted:,} emitted)" if self.emitted else ""
+        return (f"{self.particles:,} fluid particles{more}, about {_gigabytes(self.memory)} "
+                "of memory")
 
 
 @dataclass(frozen=True)
@@ -92,20 +98,26 @@ def check(scene: Scene) -> Estimate:
     n = scene.particle_count
     params = solver_params(scene)
     grid = core.estimate_bytes(0, params)  # the cells of the container's grid, h = 4r wide
-    need = core.estimate_bytes(n, params) + n * SEED_BYTES_PER_PARTICLE
+    emitted = Flow(scene, 0).most()
+    need = core.estimate_bytes(n + emitted, params) + n * SEED_BYTES_PER_PARTICLE
     have = core.available_bytes()
     if need > have and grid > need / 2:
         fail(scene.path, f"the container's grid (cells of 4 particle radii over "
              f"[container] min to max) needs about {grid / 1e9:.1f} GB of memory but only "
              f"{have / 1e9:.1f} GB is available; shrink [container] to the space the "
              "fluid can reach, or increase [simulation] particle_radius")
+    if need > have and emitted:
+        fail(scene.path, f"{n:,} particles and the {emitted:,} that the emitters can add "
+             f"need about {need / 1e9:.1f} GB of memory but only {have / 1e9:.1f} GB is "
+             "available; increase [simulation] particle_radius (memory grows as 1/r^3), or "
+             "make the emitters smaller, slower or shorter (stop)")
     if need > have:
         fail(scene.path, f"{n:,} particles need about {need / 1e9:.1f} GB of memory but "
              f"only {have / 1e9:.1f} GB is available; increase [simulation] "
              "particle_radius (memory grows as 1/r^3) or shrink the fluid boxes")
     if scene.output.vdb or scene.output.mesh:
         check_export()
-    return Estimate(n, need)
+    return Estimate(n, need, emitted)
 
 
 def solver_params(scene: Scene, threads: int | None = None):
@@ -120,9 +132,10 @@ def solver_params(scene: Scene, threads: int | None = None):
     core = import_core()
     sim, fluid = scene.simulation, scene.fluid
     boundary = {key: getattr(sim, key) for key in BOUNDARY_SOLVER_KEYS}
+    box_min, box_max = solver_box(scene.container, 4.0 * sim.particle_radius)
     return core.SolverParams(
         particle_radius=sim.particle_radius, time_step=scene.step_time,
-        box_min=scene.container.min, box_max=scene.container.max,
+        box_min=box_min, box_max=box_max,
         rest_density=fluid.rest_density, viscosity=fluid.viscosity,
         density_error=sim.density_error, min_iterations=sim.min_iterations,
         max_iterations=sim.max_iterations, gravity=sim.gravity,
@@ -152,6 +165,8 @@ def fluid_particles(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     for mesh, index in zip(scene.fluid_meshes, scene.mesh_fills()):
         positions.append(origin + index * d)
         velocities.append(np.broadcast_to(np.asarray(mesh.velocity), index.shape))
+    if not positions:  # the emitters bring all of it
+        return np.zeros((0, 3)), np.zeros((0, 3))
     return np.concatenate(positions), np.concatenate(velocities)
 
 
@@ -162,7 +177,7 @@ def start(scene: Scene, say: Say | None = None) -> Setup:
     solids = Solids(scene, say)
     positions, velocities = fluid_particles(scene)
     keep = solids.carve(positions)
-    if not keep.any():
+    if len(keep) and not keep.any():
         raise WeirError(f"all {len(positions):,} fluid particles lie inside the obstacles or "
                         "closer than particle_radius to them: move the fluid or the obstacles")
     return Setup(_solver(scene, solids, positions[keep], velocities[keep]), solids)
@@ -174,7 +189,8 @@ def restore(scene: Scene, snapshot: Snapshot, say: Say | None = None) -> Setup:
     ``Solids.carved``."""
     solids = Solids(scene, say)
     n = int(solids.carve(fluid_particles(scene)[0]).sum())
-    if snapshot.ids.shape[0] != n:
+    flows = scene.emitters or scene.sinks or scene.container.open
+    if snapshot.ids.shape[0] != n and not flows:
         raise WeirError(f"cannot resume: the state holds {snapshot.ids.shape[0]:,} particles "
                         f"and the scene {n:,}")
     solver = _solver(scene, solids, snapshot.pos.T, snapshot.vel.T, snapshot.ids)

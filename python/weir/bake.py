@@ -30,6 +30,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from . import __version__, assemble, deform, folder, manifest, motion, solids, state
+from .flow import Flow
 from .atomic import write_atomic
 from .clock import duration, now
 from .errors import SimulationError, WeirError
@@ -270,6 +271,7 @@ class _Bake:
                                scene.step_time, p.particle_radius, obstacles.kinematic)
             self.obstacles = obstacles
         self.carved = obstacles.carved if obstacles is not None else 0
+        self.flow = Flow(scene, solver.n)  # ids 0 .. n-1 at the start
         self.threads_used: int | None = None
         self.log = manifest.FrameLog(out)
         self.clock = time.perf_counter()
@@ -286,6 +288,10 @@ class _Bake:
         frames are baked again."""
         self.first = snapshot.frame + 1
         self.steps = snapshot.steps
+        self.flow.next_id = (snapshot.next_id if snapshot.next_id >= 0
+                             else int(snapshot.ids.max(initial=-1)) + 1)
+        if snapshot.held is not None:
+            self.flow.held = snapshot.held
         if self.world is not None:  # Bullet again from its start, with the same forces
             if snapshot.body_forces is None or len(snapshot.body_forces) != snapshot.steps:
                 raise WeirError(f"cannot resume: the state in {self.out} does not hold the "
@@ -364,8 +370,9 @@ class _Bake:
         crossed = None
         dt = self.scene.step_time
         if self.inside:
-            crossed = np.zeros(self.solver.n, dtype=bool)
+            crossed = np.zeros(0, dtype=np.int64)  # ids
             before = self._positions_by_id()
+        emitted, removed = self.flow.added, self.flow.removed
         for _ in range(self.scene.steps_per_frame):
             if self.stop.is_set():
                 return False
@@ -373,11 +380,17 @@ class _Bake:
             if crossed is not None:
                 after = self._positions_by_id()
                 t = self.steps * dt
-                crossed |= self.inside.crossed(before, after, t - dt, t)
+                both, a, b = np.intersect1d(before[0], after[0], assume_unique=True,
+                                            return_indices=True)
+                hit = self.inside.crossed(before[1][a], after[1][b], t - dt, t)
+                crossed = np.union1d(crossed, both[hit])
                 before = after
-        leaks = (int((crossed | self.inside.contains(before, self.steps * dt)).sum())
+        leaks = (len(np.union1d(crossed, before[0][self.inside.contains(before[1],
+                                                                          self.steps * dt)]))
                  if self.inside else 0)
-        stats = frame_stats(frame, records, time.perf_counter() - start, leaks)
+        stats = replace(frame_stats(frame, records, time.perf_counter() - start, leaks),
+                        particles=self.solver.n, emitted=self.flow.added - emitted,
+                        removed=self.flow.removed - removed)
         written = time.perf_counter()
         self.outputs[str(frame)] = self._write_frame(frame)
         exported = time.perf_counter() - written
@@ -405,13 +418,18 @@ class _Bake:
         state.save(self.out, state.Snapshot(
             frame=frame, steps=self.steps, pos=s.pos, vel=s.vel, density=s.density,
             pressure=s.pressure, ids=s.ids, scene_hash=self.hash,
-            threads=self.scene.simulation.threads, body_forces=forces))
+            threads=self.scene.simulation.threads, body_forces=forces,
+            next_id=self.flow.next_id, held=self.flow.held if self.flow.held.size else None))
 
-    def _positions_by_id(self) -> np.ndarray:
-        """(n, 3) positions in id order (ids are 0 .. n-1)."""
-        out = np.empty((self.solver.n, 3))
-        out[self.solver.ids] = self.solver.positions()
-        return out
+    def _positions_by_id(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ids (n,), increasing, and the positions (n, 3) in their order."""
+        s = self.solver
+        if not self.flow.any:  # ids 0 .. n-1
+            out = np.empty((s.n, 3))
+            out[s.ids] = s.positions()
+            return np.arange(s.n), out
+        order = np.argsort(s.ids)
+        return s.ids[order].astype(np.int64), s.positions()[order]
 
     def _step(self, frame: int):
         dt = self.scene.step_time
@@ -419,7 +437,10 @@ class _Bake:
         try:
             if self.motions or self.world is not None:
                 self._move_bodies(dt)
+            self.flow.before(self.solver, (self.steps - 1) * dt, dt)
             st = self.solver.step()
+            self.flow.hold(self.solver, self.steps * dt)
+            self.flow.after(self.solver)
             if self.world is not None:
                 self.forces.append(self.solver.body_forces()[len(self.motions):])
         except WeirError as e:
@@ -545,6 +566,9 @@ class _Bake:
                         "max_speed_allowed": self.limit},
             "particles": self.solver.n,
             "particles_carved": self.carved,
+            **({} if not self.flow.any else {
+                "particles_emitted": sum(st.emitted for st in self.stats),
+                "particles_removed": sum(st.removed for st in self.stats)}),
             "estimate": (None if self.estimate is None else
                          {"particles": self.estimate.particles,
                           "memory_bytes": self.estimate.memory}),

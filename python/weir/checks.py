@@ -6,7 +6,7 @@ container, overlapping fluid, more particles than ids, ...).
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -23,9 +23,82 @@ MAX_PARTICLES = 2**31 - 1
 
 
 def _check_has_fluid(scene: Scene) -> None:
-    if not scene.fluid_boxes and not scene.fluid_meshes:
-        _fail(scene.path, "the scene has no fluid: add at least one [[fluid_box]] "
-              "or [[fluid_mesh]]")
+    if not scene.fluid_boxes and not scene.fluid_meshes and not scene.emitters:
+        _fail(scene.path, "the scene has no fluid: add at least one [[fluid_box]], "
+              "[[fluid_mesh]] or [[emitter]]")
+
+
+def _check_emitters(scene: Scene) -> None:
+    """Each emitter emits something, from inside the container (r from its
+    walls, wherever its keyframes take it)."""
+    from .flow import MeshEmitter, emitter_frame, emitter_lattice
+
+    c, r, d = scene.container, scene.simulation.particle_radius, scene.spacing
+    tol = bound_tolerance(c.min, c.max)
+    for i, e in enumerate(scene.emitters, 1):
+        label = _label("emitter", i)
+        if e.stop is not None and not e.stop > e.start:
+            _fail(scene.path, f"{label} stop = {e.stop:g} s is not after start = {e.start:g} s")
+        if e.mesh is not None:
+            _check_inside(scene, label, _flow_mesh(
+                scene, lambda: MeshEmitter(e, scene.spacing, 1.0, label)))
+            continue
+        if not np.linalg.norm(e.normal) > 0.0:
+            _fail(scene.path, f"{label} normal = {_show(e.normal)}: give the direction the "
+                  "liquid leaves in (a vector that is not 0)")
+        if e.shape == "disc" and not e.radius > 0.0:
+            _fail(scene.path, f"{label} is a disc: give its radius (m), e.g. radius = {4 * d:g}")
+        if e.shape == "rectangle" and not min(e.size) > 0.0:
+            _fail(scene.path, f"{label} is a rectangle: give its size = [a, b] (m), both > 0")
+        points = emitter_lattice(e, d)
+        if len(points) == 0:
+            _fail(scene.path, f"{label} radius = {e.radius:g} m holds no particle of the "
+                  f"spacing {d:g} m (2 * particle_radius): make it at least {d:g} m")
+        plane = points @ emitter_frame(e.normal)[:2]
+        centers = [k.center for k in e.keyframe] or [e.center]
+        for center in centers:
+            p = np.asarray(center) + plane
+            out = [k for k in range(3) if p[:, k].min() < c.min[k] + r - tol
+                   or p[:, k].max() > c.max[k] - r + tol]
+            if out:
+                _fail(scene.path, f"{label} at center {_show(tuple(center))} reaches outside "
+                      f"the container (min {_show(c.min)}, max {_show(c.max)}, less "
+                      f"particle_radius {r:g} m) along {', '.join('xyz'[k] for k in out)}: "
+                      "move it or make it smaller")
+
+
+def _flow_mesh(scene: Scene, make: Callable[[], Any]):
+    """``make()``, a mesh emitter or sink, or the SceneError that says what
+    is wrong with its mesh."""
+    from .errors import WeirError
+
+    try:
+        return make()
+    except WeirError as e:
+        _fail(scene.path, str(e))
+
+
+def _check_inside(scene: Scene, label: str, shape) -> None:
+    c, r = scene.container, scene.simulation.particle_radius
+    tol = bound_tolerance(c.min, c.max)
+    out = [k for k in range(3) if shape.lo[k] < c.min[k] + r - tol
+           or shape.hi[k] > c.max[k] - r + tol]
+    if out:
+        _fail(scene.path, f"{label} mesh (min {_show(tuple(shape.lo.tolist()))}, max "
+              f"{_show(tuple(shape.hi.tolist()))}) reaches outside the container (min "
+              f"{_show(c.min)}, max {_show(c.max)}, less particle_radius {r:g} m) along "
+              f"{', '.join('xyz'[k] for k in out)}: move it or make it smaller")
+
+
+def _check_sinks(scene: Scene) -> None:
+    from .flow import SinkMesh
+
+    for i, sink in enumerate(scene.sinks, 1):
+        if sink.mesh is not None:
+            _flow_mesh(scene, lambda: SinkMesh(sink, _label("sink", i)))
+        if sink.mesh is None and _bad_axes(sink.min, sink.max):
+            _fail(scene.path, f"{_label('sink', i)} min = {_show(sink.min)} must be below max "
+                  f"= {_show(sink.max)} on every axis (not on {_bad_axes(sink.min, sink.max)})")
 
 
 def _check_iterations(scene: Scene) -> None:
@@ -188,4 +261,5 @@ SCENE_CHECKS: tuple[Callable[[Scene], None], ...] = (
     _check_has_fluid, _check_iterations, _check_steps_per_frame, _check_output,
     _check_voxel_size,
     _check_container,
-    _check_boxes, _check_overlaps, _check_fluid_meshes, _check_count)
+    _check_boxes, _check_overlaps, _check_fluid_meshes, _check_count, _check_emitters,
+    _check_sinks)

@@ -288,27 +288,98 @@ class Solver:
             raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
         n = positions.shape[0]
         self.params = params
-        self.n = n
-        self.pos = np.ascontiguousarray(positions.T, dtype=np.float32)
-        self.vel = np.zeros((3, n), np.float32)
-        if velocities is not None:
-            velocities = np.asarray(velocities, dtype=np.float64)
-            if velocities.shape != (n, 3):
-                raise WeirError(f"velocities: expected shape ({n}, 3), got {velocities.shape}")
-            self.vel[:] = velocities.T
-        self.ids = np.arange(n, dtype=np.int32) if ids is None else np.array(ids, dtype=np.int32)
-        if self.ids.shape != (n,):
-            raise WeirError(f"ids: expected shape ({n},), got {self.ids.shape}")
-        self.density = np.full(n, params.rest_density, np.float32)
-        self.pressure = np.zeros(n, np.float32)
-        self._pred = np.zeros((3, n), np.float32)
-        self._acc_ext = np.zeros((3, n), np.float32)
-        self._acc_p = np.zeros((3, n), np.float32)
+        self.n = 0
+        self._capacity = 0
+        self._store: dict[str, np.ndarray] = {}
         sim = lib.weir_sim_new(params.to_c(), n)
         if sim == ffi.NULL:
             raise WeirError(ffi.string(lib.weir_last_error()).decode())
         self._sim = ffi.gc(sim, lib.weir_sim_free)
+        self.add(positions, velocities, np.arange(n) if ids is None else ids)
         self._set_boundary(boundary, surface, bodies)
+
+    #: The per-particle arrays: rows, dtype, and whether they hold state
+    #: between steps (the others are the step's scratch).
+    _ROWS = (("pos", 3, np.float32, True), ("vel", 3, np.float32, True),
+             ("density", 1, np.float32, True), ("pressure", 1, np.float32, True),
+             ("ids", 1, np.int32, True), ("_pred", 3, np.float32, False),
+             ("_acc_ext", 3, np.float32, False), ("_acc_p", 3, np.float32, False))
+
+    def _resize(self, n: int) -> None:
+        """Make every particle array hold n particles, the first min(n, old)
+        of each row kept. The arrays are views of flat buffers that grow by
+        half when full (emitters add particles every few steps), so most
+        resizes move rows within their buffer and allocate nothing."""
+        old = self.n
+        if n > self._capacity or not self._store:
+            cap = max(n, self._capacity + self._capacity // 2)
+            _check(lib.weir_sim_reserve(self._sim, cap))
+            for name, rows, dtype, _ in self._ROWS:
+                buf = np.zeros(rows * cap, dtype)
+                if name in self._store:
+                    buf[: rows * old] = self._store[name][: rows * old]
+                self._store[name] = buf
+            self._capacity = cap
+        keep = min(n, old)
+        for name, rows, dtype, held in self._ROWS:
+            buf = self._store[name]
+            if held and rows > 1 and n != old:  # row k moves from k * old to k * n
+                order = range(rows - 1, 0, -1) if n > old else range(1, rows)
+                for k in order:
+                    buf[k * n: k * n + keep] = buf[k * old: k * old + keep]
+            view = buf[: rows * n]
+            setattr(self, name, view.reshape(rows, n) if rows > 1 else view)
+        self.n = n
+
+    def add(self, positions, velocities=None, ids=None) -> None:
+        """Append particles (an emitter's): ``positions`` and ``velocities``
+        (m, 3) in m and m/s, ``ids`` (m,) int, at rest density with no
+        pressure. Their order in the arrays is the step's z-sort's concern."""
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise WeirError(f"positions: expected shape (n, 3), got {positions.shape}")
+        m = positions.shape[0]
+        if velocities is not None:
+            velocities = np.asarray(velocities, dtype=np.float64)
+            if velocities.shape != (m, 3):
+                raise WeirError(f"velocities: expected shape ({m}, 3), got {velocities.shape}")
+        ids = np.asarray(ids if ids is not None else [], dtype=np.int64)
+        if ids.shape != (m,):
+            raise WeirError(f"ids: expected shape ({m},), got {ids.shape}")
+        if m and not (0 <= ids.min() and ids.max() <= np.iinfo(np.int32).max):
+            raise WeirError("ids must be 0 .. 2^31 - 1")
+        old = self.n
+        self._resize(old + m)
+        self.pos[:, old:] = positions.T
+        self.vel[:, old:] = 0.0 if velocities is None else velocities.T
+        self.ids[old:] = ids
+        self.density[old:] = self.params.rest_density
+        self.pressure[old:] = 0.0
+
+    def keep(self, mask) -> int:
+        """Remove the particles where ``mask`` (n,) bool is False (a sink's),
+        the others staying in their order; returns how many went."""
+        mask = np.asarray(mask)
+        if mask.shape != (self.n,) or mask.dtype != np.bool_:
+            raise WeirError(f"keep: expected a bool mask of shape ({self.n},), got "
+                            f"{mask.dtype} {mask.shape}")
+        m = int(np.count_nonzero(mask))
+        gone = self.n - m
+        if gone == 0:
+            return 0
+        scratch = self._store["_pred"]  # rewritten by the next step
+        for name, rows, dtype, held in self._ROWS:
+            if not held:
+                continue
+            a = getattr(self, name).reshape(rows, self.n)
+            tmp = scratch.view(dtype)[: rows * m].reshape(rows, m)
+            np.compress(mask, a, axis=1, out=tmp)
+            self._store[name][: rows * m] = tmp.reshape(-1)
+        self.n = m  # the rows now lie at k * m: new views, nothing to move
+        for name, rows, dtype, _ in self._ROWS:
+            view = self._store[name][: rows * m]
+            setattr(self, name, view.reshape(rows, m) if rows > 1 else view)
+        return gone
 
     def _set_boundary(self, boundary, surface, bodies=None) -> None:
         if boundary is None:

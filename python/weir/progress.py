@@ -108,7 +108,8 @@ class Progress:
             return
         rate = steps_done / elapsed if elapsed > 0 else float("inf")
         eta = (steps_total - steps_done) / rate if rate > 0 else 0.0
-        text = (f"frame {stats.frame}/{frames} | {rate:.1f} steps/s | "
+        count = f" | {stats.particles:,} particles" if stats.emitted or stats.removed else ""
+        text = (f"frame {stats.frame}/{frames}{count} | {rate:.1f} steps/s | "
                 f"iter {stats.iterations_mean:.1f} | err {100 * stats.density_error_avg:.2f}% avg "
                 f"{100 * stats.density_error_p99:.2f}% p99 | ETA {clock(eta)} | "
                 f"write {export_time:.2f} s")

@@ -31,9 +31,9 @@ from .schema import SceneError
 from .schema import fail as _fail
 from .schema import label as _label
 from .schema import show as _show
-from .tables import (REPLACED_KEYS, TABLES, Container, Fluid, FluidBox, FluidMesh, Keyframe,
-                     Obstacle, Output, RigidBody, Simulation, Table, fill_lattice,
-                     lattice_shape)
+from .tables import (REPLACED_KEYS, TABLES, Container, Emitter, EmitterKey, Fluid, FluidBox,
+                     FluidMesh, Keyframe, Obstacle, Output, RigidBody, Simulation, Sink, Table,
+                     fill_lattice, lattice_shape)
 from .shapes import SHAPES
 
 #: The top-level key of the ``[resolution.NAME]`` tables.
@@ -57,6 +57,8 @@ class Scene:
     fluid_meshes : tuple of FluidMesh
         Inside the container, overlapping neither each other nor a box; the
         boxes and meshes hold at least one particle.
+    emitters, sinks : tuple of Emitter, tuple of Sink
+        Where liquid enters and leaves during the bake (``weir.flow``).
     path : Path or None
         The scene file as given (None for a scene built from a dict).
     source : str
@@ -75,6 +77,8 @@ class Scene:
     output: Output
     fluid_meshes: tuple[FluidMesh, ...] = ()
     rigid_bodies: tuple[RigidBody, ...] = ()
+    emitters: tuple[Emitter, ...] = ()
+    sinks: tuple[Sink, ...] = ()
     path: Path | None = None
     source: str = ""
     resolutions: dict[str, dict[str, Any]] = field(default_factory=dict, hash=False)
@@ -120,6 +124,7 @@ class Scene:
 
         return sorted({str(m.mesh) for m in self.fluid_meshes}
                       | {str(o.mesh) for o in self.solids if o.mesh}
+                      | {str(f.mesh) for f in (*self.emitters, *self.sinks) if f.mesh}
                       | {str(f) for o in self.solids if o.mesh_sequence
                          for f in sequence_files(o.mesh_sequence)})
 
@@ -175,6 +180,13 @@ class Scene:
 
 def _asdict(table: Any) -> dict[str, Any]:
     out = {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
+    if isinstance(table, Container) and not table.open:
+        del out["open"]  # as scenes before open faces hash
+    if isinstance(table, Emitter) and not table.keyframe:
+        del out["keyframe"]
+    if isinstance(table, (Emitter, Sink)) and not table.mesh:
+        for key in _PLACED:
+            del out[key]
     if isinstance(table, RigidBody):
         del out["keyframe"]
     elif isinstance(table, Obstacle):  # an animated one's place is its keyframes'
@@ -237,7 +249,11 @@ def parse_scene(data: dict[str, Any], path: Path | None = None, source: str = ""
     scene = dataclasses.replace(scene, obstacles=_resolve_meshes(scene.obstacles, path),
                                 rigid_bodies=_resolve_meshes(scene.rigid_bodies, path,
                                                              "rigid_body"),
-                                fluid_meshes=_resolve_fluid_meshes(scene.fluid_meshes, path))
+                                fluid_meshes=_resolve_fluid_meshes(scene.fluid_meshes, path),
+                                emitters=tuple(_emitter(e, _label("emitter", i), path)
+                                               for i, e in enumerate(scene.emitters, 1)),
+                                sinks=tuple(_sink(k, _label("sink", i), path)
+                                            for i, k in enumerate(scene.sinks, 1)))
     for check in SCENE_CHECKS:
         check(scene)
     return scene
@@ -417,6 +433,67 @@ def _keyframes(obstacle: Obstacle, label: str, path: Path | None) -> Obstacle:
     translation, rotation = Motion(keys).start()
     return dataclasses.replace(obstacle, keyframe=keys, translation=translation,
                                rotation=rotation)
+
+
+_PLACED = {"scale": (1.0, 1.0, 1.0), "rotation": (0.0, 0.0, 0.0),
+           "translation": (0.0, 0.0, 0.0)}
+
+
+def _placed_keys(table: Any) -> list[str]:
+    """The placement keys of ``table`` set to other than their defaults."""
+    return [k for k, v in _PLACED.items() if tuple(getattr(table, k)) != v]
+
+
+def _emitter(emitter: Emitter, label: str, path: Path | None) -> Emitter:
+    """A mesh emitter with its file found, or a disc or rectangle with its
+    keyframes checked (two or more, times increasing)."""
+    if emitter.mesh is not None:
+        given = [k for k in ("center", "radius", "size", "speed", "keyframe")
+                 if getattr(emitter, k) not in (None, 0.0, (0.0, 0.0), ())]
+        if given:
+            _fail(path, f"{label} has a mesh and {', '.join(given)}: a mesh emitter keeps its "
+                  "inside full of liquid moving at velocity = [...] (m/s), placed by scale, "
+                  "rotation and translation")
+        base = path.parent if path is not None else Path.cwd()
+        return dataclasses.replace(emitter, mesh=str(_mesh_file(path, label, base, emitter.mesh)))
+    placed = _placed_keys(emitter)
+    if placed or emitter.velocity != (0.0, 0.0, 0.0):
+        _fail(path, f"{label} has {', '.join(placed or ['velocity'])}, which a mesh emitter "
+              "takes: a disc or rectangle is placed by center and normal, at speed (m/s)")
+    if not emitter.speed > 0.0:
+        _fail(path, f"{label} is missing the key 'speed' (m/s along its normal)")
+    if not emitter.keyframe:
+        if emitter.center is None:
+            _fail(path, f"{label} is missing the key 'center' (m)")
+        return emitter
+    keys = tuple(schema.parse_table(k, EmitterKey, f"{label} keyframe #{i}", path)
+                 for i, k in enumerate(emitter.keyframe, 1))
+    if len(keys) < 2:
+        _fail(path, f"{label} has one [[emitter.keyframe]]: give two or more (time, center), "
+              "or none and a center")
+    for i in range(1, len(keys)):
+        if not keys[i].time > keys[i - 1].time:
+            _fail(path, f"{label} keyframe #{i + 1} time = {keys[i].time:g} s is not after "
+                  f"keyframe #{i}'s {keys[i - 1].time:g} s: list the keys in time order")
+    if emitter.center is not None and tuple(emitter.center) != tuple(keys[0].center):
+        _fail(path, f"{label} has both keyframes and a center {_show(emitter.center)} that is "
+              "not the first key's: give its place in the keyframes only")
+    return dataclasses.replace(emitter, keyframe=keys, center=keys[0].center)
+
+
+def _sink(sink: Sink, label: str, path: Path | None) -> Sink:
+    """A sink that is a box (min and max) or a mesh, its file found."""
+    box = sink.min is not None or sink.max is not None
+    if box == (sink.mesh is not None) or (box and (sink.min is None or sink.max is None)):
+        _fail(path, f"{label} needs min and max (m) of a box, or a closed mesh = \"...\", "
+              "not both")
+    if box:
+        if _placed_keys(sink):
+            _fail(path, f"{label} is a box: its min and max place it (scale, rotation and "
+                  "translation place a mesh)")
+        return sink
+    base = path.parent if path is not None else Path.cwd()
+    return dataclasses.replace(sink, mesh=str(_mesh_file(path, label, base, sink.mesh)))
 
 
 def _resolve_fluid_meshes(meshes: tuple[FluidMesh, ...],

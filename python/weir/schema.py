@@ -76,6 +76,22 @@ def vec3(value: Any) -> tuple[float, float, float]:
                        else "a list of 3 numbers") from None
 
 
+def vec2(value: Any) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise BadType("a list of 2 numbers")
+    try:
+        return tuple(number(v) for v in value)
+    except BadType as e:
+        raise BadType("a list of 2 finite numbers" if "finite" in str(e)
+                       else "a list of 2 numbers") from None
+
+
+def strings(value: Any) -> tuple[str, ...]:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise BadType("a list of strings")
+    return tuple(value)
+
+
 def scale3(value: Any) -> tuple[float, float, float]:
     try:
         return vec3(value) if isinstance(value, (list, tuple)) else (number(value),) * 3
@@ -127,6 +143,12 @@ def each_within(limit: float, unit: str) -> Check:
 def one_of(*choices: str) -> Check:
     listed = ", ".join(json.dumps(c) for c in choices)
     return lambda value: None if value in choices else f"must be one of {listed}"
+
+
+def each_one_of(*choices: str) -> Check:
+    listed = ", ".join(json.dumps(c) for c in choices)
+    return lambda value: (None if all(v in choices for v in value) and len(set(value)) == len(value)
+                          else f"must list each of {listed} at most once")
 
 
 def visible(value: str) -> str | None:

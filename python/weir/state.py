@@ -28,6 +28,7 @@ STATE_DIR = "state"
 STATE_NAME = "state_{:04d}.npz"
 _STATE_FILE = re.compile(r"state_(\d{4,})\.npz")
 _ARRAYS = ("pos", "vel", "density", "pressure", "ids")
+_OPTIONAL = ("body_forces", "held")
 #: Scene keys that may differ between an interrupted bake and its resume:
 #: what is written, not what is simulated; frames may grow; threads are
 #: checked apart so that the message can say so; the [resolution.NAME]
@@ -35,7 +36,7 @@ _ARRAYS = ("pos", "vel", "density", "pressure", "ids")
 _FREE_KEYS = {"output": None, "resolution": None, "simulation": ("frames", "threads")}
 # Tables added to the scene format later: left out when empty, so that bakes
 # made before them still resume.
-_LATER_TABLES = ("fluid_mesh", "rigid_body")
+_LATER_TABLES = ("fluid_mesh", "rigid_body", "emitter", "sink")
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,11 @@ class Snapshot:
     body_forces : (steps, nrigid, 6) float64 array, optional
         The fluid's force and moment on each rigid body in every step so far
         (``weir.rigid``: a resume replays them through Bullet).
+    next_id : int
+        The id the next emitted particle gets (``weir.flow``); -1: one past
+        the largest id (a bake without emitters).
+    held : (m, 9) float64 array, optional
+        The particles the emitters hold (``weir.flow.Flow.held``), float64.
     """
 
     frame: int
@@ -72,6 +78,8 @@ class Snapshot:
     scene_hash: str
     threads: int
     body_forces: np.ndarray | None = None
+    next_id: int = -1
+    held: np.ndarray | None = None
 
 
 def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
@@ -147,9 +155,11 @@ def save(out: Path, snapshot: Snapshot) -> Path:
     path = folder / STATE_NAME.format(snapshot.frame)
     buffer = io.BytesIO()
     meta = {"frame": snapshot.frame, "steps": snapshot.steps,
-            "scene_hash": snapshot.scene_hash, "threads": snapshot.threads}
+            "scene_hash": snapshot.scene_hash, "threads": snapshot.threads,
+            "next_id": snapshot.next_id}
     text = json.dumps(meta, allow_nan=False).encode("utf-8")
-    extra = {} if snapshot.body_forces is None else {"body_forces": snapshot.body_forces}
+    extra = {name: getattr(snapshot, name) for name in _OPTIONAL
+             if getattr(snapshot, name) is not None}
     np.savez(buffer, meta=np.frombuffer(text, np.uint8),
              **{name: getattr(snapshot, name) for name in _ARRAYS}, **extra)
     try:
@@ -193,12 +203,14 @@ def load(path: Path) -> Snapshot:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(data["meta"].tobytes().decode("utf-8"))
             arrays = {name: np.ascontiguousarray(data[name]) for name in _ARRAYS}
-            if "body_forces" in data.files:
-                arrays["body_forces"] = np.ascontiguousarray(data["body_forces"])
+            for name in _OPTIONAL:
+                if name in data.files:
+                    arrays[name] = np.ascontiguousarray(data[name])
     except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
         raise WeirError(f"cannot read the resume state {path}: {e}") from e
     return Snapshot(frame=meta["frame"], steps=meta["steps"],
-                    scene_hash=meta["scene_hash"], threads=meta["threads"], **arrays)
+                    scene_hash=meta["scene_hash"], threads=meta["threads"],
+                    next_id=meta.get("next_id", -1), **arrays)
 
 
 def _snapshots(folder: Path) -> list[tuple[int, Path]]:

@@ -51,6 +51,11 @@ class FrameStats:
     kept_out : int
         Times in the frame's steps that a fluid particle reached a solid's
         surface and was put back outside it (the solids' safety net).
+    particles : int
+        Fluid particles at the end of the frame.
+    emitted, removed : int
+        Particles the emitters added and the sinks and open faces removed
+        in the frame (``weir.flow``).
     """
 
     frame: int
@@ -69,6 +74,9 @@ class FrameStats:
     leaks: int = 0
     write_time: float = 0.0
     kept_out: int = 0
+    particles: int = 0
+    emitted: int = 0
+    removed: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become None)."""

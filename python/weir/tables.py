@@ -21,6 +21,7 @@ from .schema import label as _label
 from .schema import show as _show
 from .methods import FREE_SURFACE, KERNELS
 from .methods import NAMES as METHOD_NAMES
+from .flow import FACES
 from .shapes import DEFAULT_TEXT, SHAPES
 
 #: Lattice counts are floor(extent / spacing + LATTICE_EPS), so that an extent
@@ -147,10 +148,14 @@ class Container:
     ----------
     min, max : tuple of 3 float
         Opposite corners of the interior in m.
+    open : tuple of str
+        Faces without a wall ("-x", "+x", "-y", "+y", "-z", "+z"): the
+        fluid that leaves through one is removed (``weir.flow``).
     """
 
     min: tuple[float, float, float] = schema.key(schema.vec3, check=schema.each_within(1e5, "m"))
     max: tuple[float, float, float] = schema.key(schema.vec3, check=schema.each_within(1e5, "m"))
+    open: tuple[str, ...] = schema.key(schema.strings, (), schema.each_one_of(*FACES))
 
 
 @dataclass(frozen=True)
@@ -317,6 +322,87 @@ class RigidBody(Obstacle):
 
 
 @dataclass(frozen=True)
+class EmitterKey:
+    """``[[emitter.keyframe]]``: where an animated emitter's centre is at a time.
+
+    Attributes
+    ----------
+    time : float
+        s, from the start of the bake.
+    center : tuple of 3 float
+        m.
+    """
+
+    time: float = schema.key(schema.number, check=schema.within(0.0, 1e7, "s"))
+    center: tuple[float, float, float] = schema.key(schema.vec3, check=PLACE)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Emitter(Placement):
+    """``[[emitter]]``: a disc, a rectangle or a closed mesh that adds liquid
+    while it runs (``weir.flow``).
+
+    Attributes
+    ----------
+    shape : str
+        "disc" (``radius``) or "rectangle" (``size``); ignored with ``mesh``.
+    center : tuple of 3 float
+        m; with keyframes, the first key's.
+    normal : tuple of 3 float
+        The direction the liquid leaves in (any length but 0).
+    radius : float
+        m, of a disc.
+    size : tuple of 2 float
+        m, of a rectangle: along the plane's horizontal axis (X for a
+        vertical normal), then the other (``weir.flow.emitter_frame``).
+    speed : float
+        m/s along the normal, of a disc or rectangle.
+    mesh : str or None
+        A closed mesh (OBJ, STL, PLY), placed (``Placement``), whose inside
+        it keeps full of liquid moving at ``velocity``; relative to the
+        scene file, stored resolved.
+    velocity : tuple of 3 float
+        m/s, of a mesh emitter's liquid.
+    start, stop : float
+        s: it runs from start to stop (None: to the end of the bake).
+    keyframe : tuple of EmitterKey
+        Two or more move a disc's or rectangle's centre (linear between
+        them, held outside).
+    """
+
+    speed: float = schema.key(schema.number, 0.0, schema.zero_or_within(1e-3, 1000.0, "m/s"))
+    center: tuple[float, float, float] | None = schema.key(schema.vec3, None, PLACE)
+    shape: str = schema.key(schema.string, "disc", schema.one_of("disc", "rectangle"))
+    normal: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, -1.0), PLACE)
+    radius: float = schema.key(schema.number, 0.0, schema.at_least(0))
+    size: tuple[float, float] = schema.key(schema.vec2, (0.0, 0.0), PLACE)
+    mesh: str | None = schema.key(schema.string, None)
+    velocity: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), SPEED)
+    start: float = schema.key(schema.number, 0.0, schema.within(0.0, 1e7, "s"))
+    stop: float | None = schema.key(schema.number, None, schema.within(0.0, 1e7, "s"))
+    keyframe: tuple = schema.key(tables, ())
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sink(Placement):
+    """``[[sink]]``: an axis-aligned box, or a closed mesh, that removes the
+    fluid whose centre enters it (``weir.flow``).
+
+    Attributes
+    ----------
+    min, max : tuple of 3 float or None
+        Opposite corners of the box in m; or
+    mesh : str or None
+        A closed mesh (OBJ, STL, PLY), placed (``Placement``); relative to
+        the scene file, stored resolved.
+    """
+
+    min: tuple[float, float, float] | None = schema.key(schema.vec3, None, PLACE)
+    max: tuple[float, float, float] | None = schema.key(schema.vec3, None, PLACE)
+    mesh: str | None = schema.key(schema.string, None)
+
+
+@dataclass(frozen=True)
 class Output:
     """``[output]``: what a bake writes.
 
@@ -362,6 +448,8 @@ TABLES: dict[str, Table] = {
     "fluid_mesh": Table(FluidMesh, "fluid_meshes", array=True),
     "obstacle": Table(Obstacle, "obstacles", array=True),
     "rigid_body": Table(RigidBody, "rigid_bodies", array=True),
+    "emitter": Table(Emitter, "emitters", array=True),
+    "sink": Table(Sink, "sinks", array=True),
     "output": Table(Output, "output"),
 }
 
