@@ -336,6 +336,60 @@ def test_a_rigid_body_floats_and_playback_follows_it(bpy_scene, blender, tmp_pat
 
 
 @pytest.mark.slow
+def test_an_inflow_fills_and_an_outflow_drains(bpy_scene, blender, tmp_path):
+    """A circle facing down becomes a disc [[emitter]] of its area, on for
+    the frames its Emitting switch is on; a closed cube Outflow becomes a
+    [[sink]]; playback rebuilds the particles as the count changes, with
+    their ids."""
+    bpy = bpy_scene
+    cache = tmp_path / "cache"
+    domain = _box(bpy, "Tank", (0.0, 0.0, 0.0), (0.6, 0.3, 0.5))
+    bpy.ops.mesh.primitive_circle_add(vertices=32, radius=0.06, fill_type="NGON",
+                                      location=(0.15, 0.15, 0.25), rotation=(np.pi, 0.0, 0.0))
+    tap = bpy.context.active_object
+    tap.name, tap.weir.role, tap.weir.inflow_speed = "Tap", "INFLOW", 1.0
+    for frame, on in ((0, True), (3, False)):
+        tap.weir.inflow_on = on
+        tap.keyframe_insert("weir.inflow_on", frame=frame)
+    drain = _box(bpy, "Drain", (0.05, 0.05, 0.0), (0.25, 0.25, 0.08))
+    drain.weir.role = "OUTFLOW"
+    assert tap.hide_render and drain.hide_render
+    s = domain.weir
+    domain.weir.role = "DOMAIN"
+    s.particle_radius, s.time_step, s.frame_start, s.frame_end = 0.01, 0.002, 1, 8
+    s.cache_dir, s.threads = str(cache), 1
+    bpy.context.view_layer.objects.active = domain
+    states = _bake(bpy, blender, domain)
+    assert states[-1].status == "complete", domain.weir.bake_message
+    scene = tomllib.loads((cache / "input" / "scene.toml").read_text())
+    [emitter] = scene["emitter"]
+    area = 0.5 * 32 * 0.06 ** 2 * np.sin(2 * np.pi / 32)
+    assert emitter["shape"] == "disc" and emitter["radius"] == pytest.approx(
+        np.sqrt(area / np.pi), rel=1e-6)
+    np.testing.assert_allclose(emitter["normal"], [0.0, 0.0, -1.0], atol=1e-6)
+    np.testing.assert_allclose(emitter["center"], [0.15, 0.15, 0.25], atol=1e-6)
+    assert emitter["speed"] == 1.0 and emitter["stop"] == pytest.approx(3 / 25)
+    assert "start" not in emitter
+    assert scene["sink"] == [{"mesh": "outflow_Drain.obj"}]
+    assert "fluid_mesh" not in scene
+    rows = [json.loads(line)["stats"] for line in
+            (cache / "frames.jsonl").read_text().splitlines()]
+    assert all(r["emitted"] > 0 for r in rows[:3]) and all(r["emitted"] == 0 for r in rows[3:])
+    assert sum(r["removed"] for r in rows) > 0
+    counts = []
+    for frame in (2, 8):
+        bpy.context.scene.frame_set(frame)
+        mesh = bpy.data.objects["Tank.particles"].data
+        ply = PlyData.read(str(cache / f"frame_{frame:04d}.ply"))["vertex"]
+        assert len(mesh.vertices) == len(ply["x"]) == rows[frame - 1]["particles"]
+        ids = np.empty(len(mesh.vertices), dtype=np.int32)
+        mesh.attributes["id"].data.foreach_get("value", ids)
+        np.testing.assert_array_equal(ids, ply["id"])
+        counts.append(len(ids))
+    assert counts[0] != counts[1]
+
+
+@pytest.mark.slow
 def test_scene_units_become_metres_and_back(bpy_scene, blender, tmp_path):
     # In centimetres (unit scale 0.01) the same tank is 60 x 30 x 50 Blender units.
     bpy = bpy_scene

@@ -114,7 +114,7 @@ def test_boxes_and_meshes_combine(tmp_path, write_scene):
     ("missing", ["[[fluid_mesh]] #1 mesh \"nothing.obj\": file not found"]),
     ("no mesh key", ["[[fluid_mesh]] #1 is missing the key 'mesh'"]),
     ("typo", ["[[fluid_mesh]] #1 unknown key 'velocty'", "did you mean 'velocity'?"]),
-    ("no fluid", ["the scene has no fluid", "[[fluid_box]] or [[fluid_mesh]]"]),
+    ("no fluid", ["the scene has no fluid", "[[fluid_box]], [[fluid_mesh]] or [[emitter]]"]),
 ])
 def test_bad_fluid_meshes_are_refused_with_the_reason(tmp_path, write_scene, case, expected):
     _box_file(tmp_path, [0.1, 0.1, 0.1], [0.25, 0.25, 0.25])

@@ -382,3 +382,17 @@ def test_the_memory_estimate_counts_what_the_emitters_can_add(tmp_path, monkeypa
                                          "add need about .* GB of memory but only"):
         bake(scene, tmp_path / "bake", progress=False)
     assert not (tmp_path / "bake").exists()
+
+
+def test_an_emitter_inside_an_obstacle_is_refused(tmp_path):
+    table = {**BASE, "simulation": {"particle_radius": 0.01, "frames": 2},
+             "emitter": [{"center": [0.5, 0.5, 0.5], "speed": 1.0, "radius": 0.05}],
+             "obstacle": [{"shape": "box", "scale": [0.3, 0.3, 0.3],
+                           "translation": [0.5, 0.5, 0.5]}]}
+    with pytest.raises(SceneError, match=r"\[\[emitter\]\] #1 lies inside an obstacle at "
+                                         r"t = 0 s"):
+        bake(load_scene(write(tmp_path, table)), tmp_path / "bake", progress=False)
+    assert not (tmp_path / "bake").exists()
+    table["obstacle"][0]["translation"] = [0.5, 0.5, 0.2]
+    assert bake(load_scene(write(tmp_path, table)), tmp_path / "bake",
+                progress=False).status == "complete"

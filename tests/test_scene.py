@@ -410,7 +410,7 @@ def test_schema_rows_are_dataclass_fields():
         for f in dataclasses.fields(table.cls):
             assert callable(f.metadata["kind"]), f.name
     assert set(TABLES) == {"simulation", "fluid", "container", "fluid_box", "obstacle", "output",
-                           "fluid_mesh", "rigid_body"}
+                           "fluid_mesh", "rigid_body", "emitter", "sink"}
     assert {f.name for f in dataclasses.fields(Scene)} >= {t.attr for t in TABLES.values()}
 
 

@@ -47,6 +47,10 @@ class WEIR_PT_liquid(bpy.types.Panel):
         layout.prop(s, "role")
         if s.role == "FLUID":
             layout.prop(s, "initial_velocity")
+        if s.role == "INFLOW":
+            for name in ("inflow_on", "inflow_speed", "initial_velocity"):
+                layout.prop(s, name, text="Velocity (closed mesh)"
+                            if name == "initial_velocity" else None)
         if s.role == "RIGID_BODY":
             for name in ("density", "friction", "restitution", "initial_velocity"):
                 layout.prop(s, name)

@@ -1,7 +1,8 @@
 """Show a domain's cached frame: particles, surface mesh and VDB volume.
 
 Per domain D the cache objects are ``D.particles`` (a mesh of points with
-``velocity``, ``density`` and ``pressure`` attributes, rendered as spheres of
+``velocity``, ``density``, ``pressure`` and ``id`` attributes, rebuilt each
+frame, as emitters and sinks change the count; rendered as spheres of
 the particle radius by a Mesh to Points modifier), ``D.surface`` (the baked
 surface mesh) and ``D.volume`` (a Volume object reading the frame's .vdb).
 Rigid Body objects are moved to where the frame's ``bodies/`` file has them.
@@ -92,7 +93,8 @@ def _mesh_object(domain: bpy.types.Object, kind: str) -> bpy.types.Object:
 def _set_attribute(mesh: bpy.types.Mesh, name: str, kind: str, values: np.ndarray) -> None:
     attribute = mesh.attributes.get(name) or mesh.attributes.new(name, kind, "POINT")
     field = "vector" if kind == "FLOAT_VECTOR" else "value"
-    attribute.data.foreach_set(field, np.ascontiguousarray(values, dtype=np.float32).ravel())
+    dtype = np.int32 if kind == "INT" else np.float32
+    attribute.data.foreach_set(field, np.ascontiguousarray(values, dtype=dtype).ravel())
 
 
 def _per_unit(scene: bpy.types.Scene) -> float:
@@ -115,6 +117,8 @@ def show_particles(domain: bpy.types.Object, path: Path, scale: float = 1.0) -> 
     for name in ("density", "pressure"):
         if name in vertices:
             _set_attribute(mesh, name, "FLOAT", vertices[name])
+    if "id" in vertices:  # for life: emitters add ids, sinks take them away
+        _set_attribute(mesh, "id", "INT", vertices["id"])
     mesh.update()
     modifier = obj.modifiers.get("Weir Points")
     if modifier is not None:

@@ -16,6 +16,9 @@ ROLES = [
     ("FLUID", "Fluid", "A closed mesh filled with liquid at rest"),
     ("OBSTACLE", "Obstacle", "A solid of any shape, static or animated"),
     ("RIGID_BODY", "Rigid Body", "A closed solid that the liquid pushes: floats or sinks"),
+    ("INFLOW", "Inflow", "Liquid enters here: a flat mesh (a plane, a circle) emits along its "
+     "normal, a closed mesh keeps its inside full"),
+    ("OUTFLOW", "Outflow", "A closed mesh that removes the liquid entering it"),
 ]
 METHODS = [(m.name, m.label, m.description) for m in methods.METHODS]
 
@@ -24,7 +27,7 @@ def _role_changed(settings: "WeirSettings", context: bpy.types.Context) -> None:
     """A domain or a fluid source is drawn as a wireframe and not rendered:
     the liquid is shown by the cache objects instead."""
     obj = settings.id_data
-    hidden = settings.role in {"DOMAIN", "FLUID"}
+    hidden = settings.role in {"DOMAIN", "FLUID", "INFLOW", "OUTFLOW"}
     obj.display_type = "WIRE" if hidden else "TEXTURED"
     obj.hide_render = hidden
 
@@ -35,6 +38,13 @@ class WeirSettings(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLES, default="NONE", update=_role_changed)
     initial_velocity: FloatVectorProperty(name="Initial Velocity", subtype="VELOCITY",
                                           unit="VELOCITY", size=3)
+
+    inflow_speed: FloatProperty(name="Speed", default=1.0, min=0.001, soft_max=20.0,
+                                unit="VELOCITY",
+                                description="Of a flat inflow's liquid along its normal")
+    inflow_on: BoolProperty(name="Emitting", default=True,
+                            description="Whether the inflow emits; keyframe it to switch it "
+                            "on and off")
 
     density: FloatProperty(name="Density", default=500.0, min=1.0, soft_max=20000.0,
                            description="Of a rigid body's solid, kg/m^3 (water: 1000)")

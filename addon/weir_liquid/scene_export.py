@@ -132,6 +132,124 @@ def domain_bounds(domain: bpy.types.Object, unit: float) -> tuple[list[float], l
     return world.min(axis=0).round(9).tolist(), world.max(axis=0).round(9).tolist()
 
 
+def _emitter_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The in-plane axes u, w Weir gives an emitter of ``normal`` (weir.flow.emitter_frame)."""
+    u = np.cross([0.0, 0.0, 1.0], normal)
+    if np.linalg.norm(u) < 1e-6:
+        u = np.array([1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    return u, np.cross(normal, u)
+
+
+def flat_emitter(vertices: np.ndarray, faces: np.ndarray) -> dict | None:
+    """A flat mesh (world metres) as an ``[[emitter]]``'s shape: a rectangle
+    if it is one whose sides lie along the emitter's axes, else a disc of its
+    area about its centroid, facing along its faces' normal; None if the mesh
+    is not flat (a closed one fills its inside instead)."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    total = float(area.sum())
+    normal = cross.sum(axis=0)
+    size = float(np.ptp(vertices, axis=0).max())
+    if total <= 0.0 or np.linalg.norm(normal) < 1e-9 * size * size:
+        return None
+    normal /= np.linalg.norm(normal)
+    centre = ((a + b + c) / 3.0 * area[:, None]).sum(axis=0) / total
+    if np.abs((vertices - centre) @ normal).max() > 1e-5 * max(size, 1e-9):
+        return None
+    u, w = _emitter_axes(normal)
+    corners = np.unique(vertices.round(9), axis=0)
+    pu, pw = (corners - centre) @ u, (corners - centre) @ w
+    tol = 1e-6 * size
+    if len(corners) == 4 and all(len(np.unique((p / tol).round())) == 2 for p in (pu, pw)):
+        shape = {"shape": "rectangle", "size": [single(np.ptp(pu)), single(np.ptp(pw))]}
+    else:
+        shape = {"shape": "disc", "radius": single(np.sqrt(total / np.pi))}
+    return {**shape, "center": [single(v) for v in centre],
+            "normal": [single(v) for v in normal]}
+
+
+def _runs(on: list[bool], fps: float) -> list[dict]:
+    """The ``start``/``stop`` (s) of each run of frames an inflow is on in:
+    frame k of ``on`` (k = 0 at t = 0) covers k / fps to (k + 1) / fps."""
+    runs, k = [], 0
+    while k < len(on):
+        if not on[k]:
+            k += 1
+            continue
+        end = k
+        while end < len(on) and on[end]:
+            end += 1
+        run = {"start": single(k / fps)} if k else {}
+        if end < len(on):
+            run["stop"] = single(end / fps)
+        runs.append(run)
+        k = end
+    return runs
+
+
+def inflow_tables(scene: bpy.types.Scene, obj: bpy.types.Object, first: int, last: int,
+                  unit: float, fps: float, folder: Path) -> list[dict]:
+    """An Inflow object as ``[[emitter]]`` tables, one per run of frames its
+    Emitting switch is on in: a flat mesh emits along its normal at its
+    speed (and may move, not turn), a closed one keeps its inside full at
+    its velocity (and may not move)."""
+    current = scene.frame_current
+    shapes, on = [], []
+    try:
+        for frame in range(first, last + 1):
+            scene.frame_set(frame)
+            on.append(bool(obj.weir.inflow_on))
+            shapes.append(world_triangles(obj, bpy.context.evaluated_depsgraph_get(), unit))
+    finally:
+        scene.frame_set(current)
+    vertices, faces = shapes[0]
+    if not len(faces):
+        raise ExportError(f"Inflow object {obj.name!r} has no faces")
+    moves = any(v.shape != vertices.shape or not np.allclose(v, vertices, rtol=0.0, atol=1e-7)
+                for v, _ in shapes[1:])
+    flat = flat_emitter(vertices, faces)
+    if flat is None:
+        if moves:
+            raise ExportError(f"Inflow object {obj.name!r} is a closed mesh that moves: a "
+                              "closed inflow must stay in place; use a flat one (a plane or a "
+                              "circle) to move it")
+        name = f"inflow_{_safe(obj.name)}.obj"
+        write_obj(folder / name, vertices, faces)
+        table = {"mesh": name,
+                 "velocity": [single(v * unit) for v in obj.weir.initial_velocity]}
+    else:
+        table = {**flat, "speed": single(obj.weir.inflow_speed * unit)}
+        if moves:
+            later = [flat_emitter(v, f) for v, f in shapes]
+            if any(e is None or not np.allclose(e["normal"], flat["normal"], atol=1e-3)
+                   or e.get("radius") != flat.get("radius") or e.get("size") != flat.get("size")
+                   for e in later):
+                raise ExportError(f"Inflow object {obj.name!r} turns or changes shape: a flat "
+                                  "inflow may move but keeps its orientation and size")
+            table["keyframe"] = [{"time": single(k / fps), "center": e["center"]}
+                                 for k, e in enumerate(later)]
+            del table["center"]
+    return [{**table, **run} for run in _runs(on, fps)]
+
+
+def outflow_table(scene: bpy.types.Scene, obj: bpy.types.Object, frame: int, unit: float,
+                  folder: Path) -> dict:
+    """An Outflow object as a ``[[sink]]`` mesh, as it is at ``frame``."""
+    current = scene.frame_current
+    try:
+        scene.frame_set(frame)
+        vertices, faces = world_triangles(obj, bpy.context.evaluated_depsgraph_get(), unit)
+    finally:
+        scene.frame_set(current)
+    if not len(faces):
+        raise ExportError(f"Outflow object {obj.name!r} has no faces")
+    name = f"outflow_{_safe(obj.name)}.obj"
+    write_obj(folder / name, vertices, faces)
+    return {"mesh": name}
+
+
 def _role(obj: bpy.types.Object) -> str:
     """How messages name an object's role: "Fluid", "Rigid Body"."""
     return obj.weir.role.replace("_", " ").title()
@@ -169,15 +287,18 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
     Raises
     ------
     ExportError
-        No Fluid object, a Fluid or Obstacle that is not a mesh, or an empty frame range.
+        No Fluid or Inflow object, a Weir object that is not a mesh, an
+        Inflow that turns or a closed one that moves, or an empty frame range.
     """
     fluids = objects_with_role(scene, "FLUID")
     obstacles = objects_with_role(scene, "OBSTACLE")
     bodies = objects_with_role(scene, "RIGID_BODY")
-    if not fluids:
-        raise ExportError("no Fluid object: mark a closed mesh as Fluid in the Weir Liquid "
-                          "panel (Physics tab)")
-    for obj in fluids + obstacles + bodies:
+    inflows = objects_with_role(scene, "INFLOW")
+    outflows = objects_with_role(scene, "OUTFLOW")
+    if not fluids and not inflows:
+        raise ExportError("no Fluid or Inflow object: mark a closed mesh as Fluid, or a mesh "
+                          "as Inflow, in the Weir Liquid panel (Physics tab)")
+    for obj in fluids + obstacles + bodies + inflows + outflows:
         if obj.type != "MESH":
             raise ExportError(f"{_role(obj)} object {obj.name!r} is a "
                               f"{obj.type.lower()}, not a mesh: convert it to a mesh")
@@ -236,7 +357,14 @@ def export_scene(scene: bpy.types.Scene, domain: bpy.types.Object) -> Path:
                 entries[kind].append(entry)
     finally:
         scene.frame_set(current)
-    tables["fluid_mesh"] = entries["fluid_mesh"]
+    emitters = [t for obj in inflows
+                for t in inflow_tables(scene, obj, zero, s.frame_end, unit, fps, folder)]
+    if emitters:
+        tables["emitter"] = emitters
+    if outflows:
+        tables["sink"] = [outflow_table(scene, obj, zero, unit, folder) for obj in outflows]
+    if entries["fluid_mesh"]:
+        tables["fluid_mesh"] = entries["fluid_mesh"]
     for kind in ("obstacle", "rigid_body"):
         if entries[kind]:
             tables[kind] = entries[kind]

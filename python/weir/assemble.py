@@ -175,12 +175,35 @@ def start(scene: Scene, say: Say | None = None) -> Setup:
     puts inside its obstacles or closer than r to them (``Solids.carve``);
     ``say`` hears of each obstacle as it is prepared."""
     solids = Solids(scene, say)
+    if scene.solids and scene.emitters:
+        _emitters_clear(scene, solids)
     positions, velocities = fluid_particles(scene)
     keep = solids.carve(positions)
     if len(keep) and not keep.any():
         raise WeirError(f"all {len(positions):,} fluid particles lie inside the obstacles or "
                         "closer than particle_radius to them: move the fluid or the obstacles")
     return Setup(_solver(scene, solids, positions[keep], velocities[keep]), solids)
+
+
+def _emitters_clear(scene: Scene, solids: Solids) -> None:
+    """Refuse an emitter that lies in an obstacle where it starts or where
+    its keyframes take it: it would emit liquid into the solid."""
+    from .flow import Emitter, MeshEmitter
+
+    end = scene.simulation.frames * scene.frame_time
+    for i, table in enumerate(scene.emitters, 1):
+        label = f"[[emitter]] #{i}"
+        if table.mesh is not None:
+            e = MeshEmitter(table, scene.spacing, end, label)
+            places = [(table.start, e.points(table.start))]
+        else:
+            e = Emitter(table, scene.spacing, end)
+            times = [table.start] + [k.time for k in table.keyframe]
+            places = [(t, e.center(t) + e.points) for t in times]
+        for t, points in places:
+            if solids.inside.contains(points, t).any():
+                fail(scene.path, f"{label} lies inside an obstacle at t = {t:g} s: it would "
+                     "emit liquid into the solid; move it out of the obstacle")
 
 
 def restore(scene: Scene, snapshot: Snapshot, say: Say | None = None) -> Setup:

@@ -340,6 +340,9 @@ class _Bake:
         verb = f"resuming at frame {self.first}:" if self.first > 1 else "baking"
         carved = (f" ({self.carved:,} inside or against obstacles left out)"
                   if self.carved and self.first == 1 else "")
+        if self.flow.emitters or self.flow.meshes:
+            carved += (f" (the emitters add up to {self.estimate.emitted:,})"
+                       if self.estimate and self.estimate.emitted else "")
         self.progress.line(f"weir: {verb} {counted(self.solver.n, 'particle')}{carved}, "
                            f"{counted(self.total, 'frame')} of "
                            f"{counted(self.scene.steps_per_frame, 'step')}{self._shortened()} "
