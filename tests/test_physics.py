@@ -153,3 +153,39 @@ def test_dam_break_one_and_two_threads_agree(dam_runs):
     # of the density-error sum does, which can change an iteration count.
     # Tolerance: 1 mm (4 % of the spacing) after 0.3 s.
     assert np.abs(p1 - p2).max() < 1e-3
+
+
+def _drop(tmp_path, time_step: float):
+    """A 0.1 m cube at r = 4 mm dropped flat from 0.15 m onto the floor (bench/impact.py)."""
+    from weir.bake import bake
+    from weir.scene import parse_scene
+
+    scene = parse_scene({
+        "simulation": {"particle_radius": 0.004, "time_step": time_step, "fps": 25,
+                       "frames": 8},
+        "container": {"min": [0.0, 0.0, 0.0], "max": [0.3, 0.2, 0.3]},
+        "fluid_box": [{"min": [0.05, 0.05, 0.15], "max": [0.15, 0.15, 0.25]}]})
+    return bake(scene, tmp_path / f"drop_{time_step:g}", threads=2, progress=False)
+
+
+@pytest.mark.slow
+def test_a_blow_up_on_impact_names_the_time_step_that_lands_it(tmp_path):
+    # The bottom layer meets the floor at 1.71 m/s, 0.21 of the spacing per
+    # 1 ms step: the pressure solve cannot stop it in one step. The advice
+    # is the step that closes 0.08 of the spacing; with it the cube lands.
+    import re
+
+    from weir.errors import SimulationError
+    from weir.ply import read_ply
+
+    with pytest.raises(SimulationError, match=r"moving at up to 1.71 m/s, 0.21 of the spacing "
+                                              r".* lower time_step to 0.00037 s or less") as e:
+        _drop(tmp_path, 0.001)
+    advised = float(re.search(r"lower time_step to ([0-9.]+) s", str(e.value)).group(1))
+    result = _drop(tmp_path, advised)
+    assert result.status == "complete"
+    # landed: no more kinetic energy than the fall released (M g 0.15 m)
+    mass = 1728 * 1000.0 * 0.008 ** 3
+    assert result.stats[-1].kinetic_energy < mass * 9.81 * 0.15
+    last = read_ply(tmp_path / f"drop_{advised:g}" / "frame_0008.ply")
+    assert np.median(last["z"]) < 0.03  # on the floor, spread: it was 0.1 m tall

@@ -47,6 +47,13 @@ MAX_SUPPORT_FRACTION = 0.5
 #: from how the fluid was placed, not from the time step.
 STARTING_STEPS = 5
 STARTING_COMPRESSION = 0.1
+#: The most of the spacing 2r that liquid may close on a wall, a solid or
+#: other liquid in one step and still be stopped by the pressure solve (its
+#: speed times time_step over 2r): a cube dropped flat on the floor landed
+#: at every step tried up to 0.096 and blew up at some from 0.098 on (which
+#: ones depends on where its bottom layer is when it meets the floor); on a
+#: sampled box it blew up at 0.117 (bench/impact.py). The advice keeps to this.
+IMPACT_SPACING = 0.08
 
 
 @dataclass(frozen=True)
@@ -249,6 +256,7 @@ class _Bake:
         self.steps = 0
         self.first_compression = 0.0
         self.first_near = (0.0, 0.0)  # step 1: mean error next to obstacles, mean compression
+        self.last_speed = 0.0  # the fastest particle after the step before
         self.first = 1
         self.resumed: list[dict[str, Any]] = []
         self.inputs = state.input_digests(scene.input_files())
@@ -455,6 +463,7 @@ class _Bake:
             self.first_near = (st.near_boundary_error, st.avg_density_error)
         if not math.isfinite(st.max_speed) or st.max_speed > self.limit:
             raise SimulationError(self._blow_up_message(frame, st.max_speed))
+        self.last_speed = st.max_speed
         return st
 
     def _move_bodies(self, dt: float) -> None:
@@ -504,6 +513,13 @@ class _Bake:
                     "in the first step): particles were placed closer than 2 particle_radius "
                     "to each other (a lower time_step makes this worse); space them 2 "
                     "particle_radius apart, or set them in from the walls")
+        moved = self.last_speed * p.time_step / p.spacing
+        if moved > IMPACT_SPACING:
+            return (f"{what}; the liquid was moving at up to {self.last_speed:.3g} m/s, "
+                    f"{moved:.2g} of the spacing 2 particle_radius per step, more than the "
+                    f"pressure solve stops against a wall or other liquid in one step "
+                    f"({IMPACT_SPACING:g}): lower time_step to "
+                    f"{_round_down(IMPACT_SPACING * p.spacing / self.last_speed)} s or less")
         return f"{what}; lower time_step, or check the initial velocities and viscosity"
 
     def _write_frame(self, frame: int) -> dict[str, str]:
@@ -590,3 +606,9 @@ class _Bake:
         }
 
 
+
+
+def _round_down(value: float) -> str:
+    """``value`` rounded down to two significant digits, as text."""
+    digits = 1 - math.floor(math.log10(value))
+    return f"{math.floor(value * 10 ** digits) / 10 ** digits:.{max(digits, 0)}f}"
