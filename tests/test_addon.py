@@ -138,7 +138,7 @@ def test_install_enable_disable(blender):
         assert hasattr(bpy.ops.weir, op), op
     settings = bpy.types.Object.bl_rna.properties["weir"].fixed_type
     assert {i.identifier for i in settings.properties["role"].enum_items} \
-        == {"NONE", "DOMAIN", "FLUID", "OBSTACLE", "RIGID_BODY"}
+        == {"NONE", "DOMAIN", "FLUID", "OBSTACLE", "RIGID_BODY", "INFLOW", "OUTFLOW"}
     assert {"particle_radius", "time_step", "frame_start", "frame_end", "method", "viscosity",
             "surface_tension", "cache_dir", "write_particles", "write_vdb",
             "write_mesh"} <= set(settings.properties.keys())
@@ -482,7 +482,7 @@ def test_bad_setting_is_reported_and_breaks_nothing(bpy_scene, blender, tmp_path
     domain.weir.cache_dir = str(cache)
     fluid.weir.role = "NONE"
     domain.weir.time_step = 0.002
-    with pytest.raises(RuntimeError, match="no Fluid object"):
+    with pytest.raises(RuntimeError, match="no Fluid or Inflow object"):
         bpy.ops.weir.bake()
     domain.weir.role = "NONE"
     with pytest.raises(RuntimeError, match="no Domain object"):
