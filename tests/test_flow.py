@@ -434,3 +434,16 @@ def test_an_emitter_inside_an_obstacle_is_refused(tmp_path):
     table["obstacle"][0]["translation"] = [0.5, 0.5, 0.2]
     assert bake(load_scene(write(tmp_path, table)), tmp_path / "bake",
                 progress=False).status == "complete"
+
+
+def test_the_progress_line_shows_the_count_of_a_bake_with_flow(tmp_path, capsys):
+    table = {**BASE, "simulation": {"particle_radius": 0.01, "time_step": 0.002, "frames": 3},
+             "emitter": [{"center": [0.5, 0.5, 0.8], "speed": 1.0, "radius": 0.05,
+                          "stop": 0.05}]}
+    result = bake(parse_scene(table), tmp_path / "bake", progress=True)
+    err = capsys.readouterr().err
+    counts = [s.particles for s in result.stats]
+    assert counts[0] > 0 and counts[1] == counts[2]  # it stopped emitting in frame 2
+    for frame, count in enumerate(counts, 1):
+        assert f"frame {frame}/3 | {count:,} particles | " in err
+    assert "(the emitters add up to " in err

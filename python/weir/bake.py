@@ -415,7 +415,7 @@ class _Bake:
         self._write_manifest("running")
         self.progress.frame(stats, self.total, self.steps - self.first_steps,
                             (self.total - self.first + 1) * self.scene.steps_per_frame,
-                            time.perf_counter() - self.clock, exported)
+                            time.perf_counter() - self.clock, exported, count=self.flow.any)
         return True
 
     @property

@@ -102,13 +102,14 @@ class Progress:
             self._write(text + "\n")
 
     def frame(self, stats: FrameStats, frames: int, steps_done: int, steps_total: int,
-              elapsed: float, export_time: float = 0.0) -> None:
-        """Report a finished frame; ``export_time`` is the seconds its files took."""
+              elapsed: float, export_time: float = 0.0, count: bool = False) -> None:
+        """Report a finished frame; ``export_time`` is the seconds its files
+        took; ``count``: show the particle count (emitters and sinks change it)."""
         if not self.enabled:
             return
         rate = steps_done / elapsed if elapsed > 0 else float("inf")
         eta = (steps_total - steps_done) / rate if rate > 0 else 0.0
-        count = f" | {stats.particles:,} particles" if stats.emitted or stats.removed else ""
+        count = f" | {stats.particles:,} particles" if count else ""
         text = (f"frame {stats.frame}/{frames}{count} | {rate:.1f} steps/s | "
                 f"iter {stats.iterations_mean:.1f} | err {100 * stats.density_error_avg:.2f}% avg "
                 f"{100 * stats.density_error_p99:.2f}% p99 | ETA {clock(eta)} | "
