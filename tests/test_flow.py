@@ -307,6 +307,17 @@ BASE = {"container": {"min": [0, 0, 0], "max": [1, 1, 1]},
     ({"speed": 1.0, "radius": 0.05, "keyframe": [{"time": 0.0, "center": [0.5, 0.5, 0.5]},
                                                  {"time": 1.0, "center": [1.5, 0.5, 0.5]}]},
      "reaches outside the container"),
+    ({"center": [0.5, 0.5, 0.5], "speed": 1.0, "radius": 1000.0}, "larger than the container"),
+    ({"center": [0.5, 0.5, 0.5], "speed": 20.0, "radius": 0.05},
+     "speed = 20 m/s is more than the 8 m/s that steps of 0.001 s allow"),
+    ({"center": [0.5, 0.5, 0.02], "speed": 1.0, "radius": 0.05},
+     "faces a container wall along z too closely"),
+    ({"center": [0.5, 0.5, 0.5], "speed": 1.0, "radius": 0.05, "start": 5.0},
+     "is not before the bake's end (50 frames, 2 s)"),
+    ({"center": [0.5, 0.5, 0.5], "speed": 1.0, "shape": "rectangle", "size": [0.004, 0.1]},
+     "both at least the spacing 0.008 m"),
+    ({"center": [0.5, 0.5, 0.5], "speed": -1.0, "radius": 0.05},
+     "speed = -1.0: must be between 0.001 and 1000 m/s"),
 ])
 def test_a_bad_emitter_is_named_with_the_fix(emitter, message):
     with pytest.raises(SceneError, match=r"\[\[emitter\]\] #1") as e:
@@ -319,7 +330,7 @@ def test_a_bad_sink_or_open_face_is_named():
         parse_scene({**BASE, "emitter": [{"center": [0.5, 0.5, 0.5], "speed": 1.0,
                                           "radius": 0.05}],
                      "sink": [{"min": [0.5, 0, 0], "max": [0.4, 1, 1]}]})
-    with pytest.raises(SceneError, match=r'\[container\] open = \["x"\]: must list each of'):
+    with pytest.raises(SceneError, match=r'\[container\] open = \["x"\]: "x" is not one of'):
         parse_scene({**BASE, "container": {**BASE["container"], "open": ["x"]},
                      "fluid_box": [{"min": [0, 0, 0], "max": [0.1, 0.1, 0.1]}]})
 
@@ -447,3 +458,36 @@ def test_the_progress_line_shows_the_count_of_a_bake_with_flow(tmp_path, capsys)
     for frame, count in enumerate(counts, 1):
         assert f"frame {frame}/3 | {count:,} particles | " in err
     assert "(the emitters add up to " in err
+
+
+def test_a_mesh_emitter_bake_extended_matches_a_longer_one(tmp_path):
+    # The emitter holds its particles to its own stop, not to the bake's end:
+    # a bake of 3 frames resumed to 5 writes what a bake of 5 does.
+    mesh_files(tmp_path)
+    table = {**MESHES, "simulation": {**MESHES["simulation"], "frames": 5},
+             "sink": []}
+    path = write(tmp_path, table)
+    whole, out = tmp_path / "whole", tmp_path / "bake"
+    bake(load_scene(path), whole, threads=2, progress=False)
+    bake(load_scene(path), out, frames=3, threads=2, progress=False)
+    assert bake(load_scene(path), out, threads=2, progress=False,
+                resume=True).status == "complete"
+    names = sorted(p.name for p in whole.glob("frame_*.ply"))
+    assert len(names) == 5
+    assert [n for n in names if (out / n).read_bytes() != (whole / n).read_bytes()] == []
+
+
+def test_a_mesh_emitters_estimate_bounds_what_it_emits(tmp_path):
+    import trimesh
+
+    from weir import assemble
+
+    trimesh.creation.box(extents=[0.055, 0.055, 0.055]).export(tmp_path / "cube.obj")
+    table = {**MESHES, "sink": [], "emitter": [{"mesh": "cube.obj", "translation": [0.1, 0.1, 0.3],
+                                                "velocity": [0.0, 0.0, -1.0]}],
+             "simulation": {**MESHES["simulation"], "frames": 3}}  # before it lands
+    scene = load_scene(write(tmp_path, table))
+    most = assemble.check(scene).emitted
+    result = bake(scene, tmp_path / "bake", threads=2, progress=False)
+    emitted = sum(s.emitted for s in result.stats)
+    assert 0 < emitted <= most < 4 * emitted

@@ -31,7 +31,7 @@ def _check_has_fluid(scene: Scene) -> None:
 def _check_emitters(scene: Scene) -> None:
     """Each emitter emits something, from inside the container (r from its
     walls, wherever its keyframes take it)."""
-    from .flow import MeshEmitter, emitter_frame, emitter_lattice
+    from .flow import HELD_LAYERS, MeshEmitter, emitter_frame, emitter_lattice
 
     c, r, d = scene.container, scene.simulation.particle_radius, scene.spacing
     tol = bound_tolerance(c.min, c.max)
@@ -46,15 +46,32 @@ def _check_emitters(scene: Scene) -> None:
         if not np.linalg.norm(e.normal) > 0.0:
             _fail(scene.path, f"{label} normal = {_show(e.normal)}: give the direction the "
                   "liquid leaves in (a vector that is not 0)")
+        end = scene.simulation.frames / scene.simulation.fps
+        if e.start >= end:
+            _fail(scene.path, f"{label} start = {e.start:g} s is not before the bake's end "
+                  f"({scene.simulation.frames} frames, {end:g} s): it would emit nothing")
         if e.shape == "disc" and not e.radius > 0.0:
             _fail(scene.path, f"{label} is a disc: give its radius (m), e.g. radius = {4 * d:g}")
-        if e.shape == "rectangle" and not min(e.size) > 0.0:
-            _fail(scene.path, f"{label} is a rectangle: give its size = [a, b] (m), both > 0")
+        if e.shape == "rectangle" and not min(e.size) >= d:
+            _fail(scene.path, f"{label} is a rectangle: give its size = [a, b] (m), both at "
+                  f"least the spacing {d:g} m (2 * particle_radius)")
+        reach = max(e.radius if e.shape == "disc" else max(e.size), 0.0)
+        if reach > float(np.linalg.norm(np.subtract(c.max, c.min))):
+            _fail(scene.path, f"{label} is {reach:g} m across, larger than the container: "
+                  "make it smaller")
+        limit = 0.5 * 4.0 * r / scene.step_time  # weir.bake.MAX_SUPPORT_FRACTION of h per step
+        if e.speed > limit:
+            _fail(scene.path, f"{label} speed = {e.speed:g} m/s is more than the "
+                  f"{limit:.3g} m/s that steps of {scene.step_time:.4g} s allow (half the "
+                  f"support 4 * particle_radius per step): lower time_step to "
+                  f"{0.5 * 4.0 * r / e.speed:.2g} s or less, or the speed")
         points = emitter_lattice(e, d)
         if len(points) == 0:
             _fail(scene.path, f"{label} radius = {e.radius:g} m holds no particle of the "
                   f"spacing {d:g} m (2 * particle_radius): make it at least {d:g} m")
-        plane = points @ emitter_frame(e.normal)[:2]
+        frame = emitter_frame(e.normal)
+        plane = points @ frame[:2]
+        nozzle = plane + HELD_LAYERS * d * frame[2]  # where it lets its liquid go
         centers = [k.center for k in e.keyframe] or [e.center]
         for center in centers:
             p = np.asarray(center) + plane
@@ -65,6 +82,15 @@ def _check_emitters(scene: Scene) -> None:
                       f"the container (min {_show(c.min)}, max {_show(c.max)}, less "
                       f"particle_radius {r:g} m) along {', '.join('xyz'[k] for k in out)}: "
                       "move it or make it smaller")
+            q = np.asarray(center) + nozzle
+            near = [k for k in range(3) if q[:, k].min() < c.min[k] + d - tol
+                    or q[:, k].max() > c.max[k] - d + tol]
+            if near:
+                _fail(scene.path, f"{label} at center {_show(tuple(center))} faces a container "
+                      f"wall along {', '.join('xyz'[k] for k in near)} too closely: it holds "
+                      f"the liquid it emits for {HELD_LAYERS} spacings ({HELD_LAYERS * d:g} m), "
+                      f"which must end 2 * particle_radius ({d:g} m) from the walls; move it "
+                      "back or turn it")
 
 
 def _flow_mesh(scene: Scene, make: Callable[[], Any]):

@@ -207,12 +207,18 @@ class MeshEmitter:
         p = self.grid + shift
         return p[self.inside.contains(p)]
 
-    def most(self, gravity: float) -> int:
-        """The most particles it can add: its inside, then what leaves it at
-        v (or falling out of it under gravity) over its run."""
-        length = float(np.max(self.hi - self.lo))
-        speed = max(float(np.linalg.norm(self.velocity)), math.sqrt(2.0 * gravity * length))
-        return int(self.volume / self.d ** 3 * (1.0 + speed * (self.stop - self.start) / length))
+    def most(self, gravity: np.ndarray) -> int:
+        """At most the particles it can add: every point of its box's
+        lattice, then, per axis k, a slab of that lattice each time the
+        liquid moves d along k, at |v_k| plus what falling the mesh's height
+        under ``gravity`` (m/s^2) adds along k (an upper bound, for the
+        memory estimate)."""
+        counts = np.array([len(np.unique(self.grid[:, k].round(12))) for k in range(3)])
+        g = np.asarray(gravity, dtype=np.float64)
+        fall = np.sqrt(2.0 * np.abs(g) * float(np.max(self.hi - self.lo)))
+        rate = sum(len(self.grid) / counts[k] * (abs(self.velocity[k]) + fall[k]) / self.d
+                   for k in range(3))
+        return int(math.ceil(len(self.grid) + rate * (self.stop - self.start)))
 
     def holding(self, pos: np.ndarray) -> np.ndarray:
         """(n,) whether each (3, n) position is inside the mesh."""
@@ -252,7 +258,7 @@ class Flow:
     def __init__(self, scene: Any, next_id: int):
         self.d = scene.spacing
         end = scene.simulation.frames * scene.frame_time
-        self.gravity = float(np.linalg.norm(scene.simulation.gravity))
+        self.gravity = np.asarray(scene.simulation.gravity, dtype=np.float64)
         self.emitters = [Emitter(e, self.d, end) for e in scene.emitters if e.mesh is None]
         self.meshes = [MeshEmitter(e, self.d, end, f"[[emitter]] #{i}")
                        for i, e in enumerate(scene.emitters, 1) if e.mesh is not None]
@@ -334,7 +340,8 @@ class Flow:
             if mine.any():
                 where = held[mine, 3:6] + held[mine, 6:9] * time
                 rows = np.flatnonzero(mine)
-                gone = ~e.inside.contains(where) | (time >= e.stop)
+                stop = math.inf if e.table.stop is None else e.table.stop  # not the bake's end
+                gone = ~e.inside.contains(where) | (time >= stop)
                 held[rows[gone], 2] = -math.inf
         held = held[held[:, 2] > time + 1e-12]
         ids = solver.ids

@@ -460,7 +460,7 @@ def _emitter(emitter: Emitter, label: str, path: Path | None) -> Emitter:
     if placed or emitter.velocity != (0.0, 0.0, 0.0):
         _fail(path, f"{label} has {', '.join(placed or ['velocity'])}, which a mesh emitter "
               "takes: a disc or rectangle is placed by center and normal, at speed (m/s)")
-    if not emitter.speed > 0.0:
+    if emitter.speed is None:
         _fail(path, f"{label} is missing the key 'speed' (m/s along its normal)")
     if not emitter.keyframe:
         if emitter.center is None:

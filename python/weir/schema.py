@@ -147,8 +147,12 @@ def one_of(*choices: str) -> Check:
 
 def each_one_of(*choices: str) -> Check:
     listed = ", ".join(json.dumps(c) for c in choices)
-    return lambda value: (None if all(v in choices for v in value) and len(set(value)) == len(value)
-                          else f"must list each of {listed} at most once")
+    def check(value):
+        unknown = [v for v in value if v not in choices]
+        if unknown:
+            return f"{json.dumps(unknown[0])} is not one of {listed}"
+        return None if len(set(value)) == len(value) else "lists a face twice"
+    return check
 
 
 def visible(value: str) -> str | None:

@@ -370,11 +370,11 @@ class Emitter(Placement):
         them, held outside).
     """
 
-    speed: float = schema.key(schema.number, 0.0, schema.zero_or_within(1e-3, 1000.0, "m/s"))
+    speed: float | None = schema.key(schema.number, None, schema.within(1e-3, 1000.0, "m/s"))
     center: tuple[float, float, float] | None = schema.key(schema.vec3, None, PLACE)
     shape: str = schema.key(schema.string, "disc", schema.one_of("disc", "rectangle"))
     normal: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, -1.0), PLACE)
-    radius: float = schema.key(schema.number, 0.0, schema.at_least(0))
+    radius: float = schema.key(schema.number, 0.0, schema.within(0.0, 1e5, "m"))
     size: tuple[float, float] = schema.key(schema.vec2, (0.0, 0.0), PLACE)
     mesh: str | None = schema.key(schema.string, None)
     velocity: tuple[float, float, float] = schema.key(schema.vec3, (0.0, 0.0, 0.0), SPEED)
