@@ -30,19 +30,18 @@ from typing import Any, Iterator
 import numpy as np
 
 from . import __version__, assemble, deform, folder, manifest, motion, solids, state
-from .flow import Flow
 from .atomic import write_atomic
+from .checks import MAX_SUPPORT_FRACTION
 from .clock import duration, now
 from .errors import SimulationError, WeirError
 from .export import BODIES_DIR, FRAME_NAME, ExportSettings, export_arrays, mesh_name, vdb_name
+from .flow import Flow
 from .lock import folder_lock
 from .ply import particle_vertices, write_ply
 from .progress import Progress, SetupProgress, counted
 from .scene import Scene
 from .stats import FrameStats, finite, frame_stats
 
-#: A particle may cross at most this fraction of the kernel support per step.
-MAX_SUPPORT_FRACTION = 0.5
 #: A blow-up this early, after a first step compressed more than this, comes
 #: from how the fluid was placed, not from the time step.
 STARTING_STEPS = 5

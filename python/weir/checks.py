@@ -20,6 +20,9 @@ if TYPE_CHECKING:
 
 #: Particle ids are int32.
 MAX_PARTICLES = 2**31 - 1
+#: A particle may cross at most this fraction of the kernel support per step
+#: (the bake's blow-up test; an emitter's speed is checked against it).
+MAX_SUPPORT_FRACTION = 0.5
 
 
 def _check_has_fluid(scene: Scene) -> None:
@@ -34,7 +37,6 @@ def _check_emitters(scene: Scene) -> None:
     from .flow import HELD_LAYERS, MeshEmitter, emitter_frame, emitter_lattice
 
     c, r, d = scene.container, scene.simulation.particle_radius, scene.spacing
-    tol = bound_tolerance(c.min, c.max)
     for i, e in enumerate(scene.emitters, 1):
         label = _label("emitter", i)
         if e.stop is not None and not e.stop > e.start:
@@ -59,12 +61,13 @@ def _check_emitters(scene: Scene) -> None:
         if reach > float(np.linalg.norm(np.subtract(c.max, c.min))):
             _fail(scene.path, f"{label} is {reach:g} m across, larger than the container: "
                   "make it smaller")
-        limit = 0.5 * 4.0 * r / scene.step_time  # weir.bake.MAX_SUPPORT_FRACTION of h per step
+        h = 4.0 * r  # the kernel support
+        limit = MAX_SUPPORT_FRACTION * h / scene.step_time
         if e.speed > limit:
             _fail(scene.path, f"{label} speed = {e.speed:g} m/s is more than the "
                   f"{limit:.3g} m/s that steps of {scene.step_time:.4g} s allow (half the "
                   f"support 4 * particle_radius per step): lower time_step to "
-                  f"{0.5 * 4.0 * r / e.speed:.2g} s or less, or the speed")
+                  f"{MAX_SUPPORT_FRACTION * h / e.speed:.2g} s or less, or the speed")
         points = emitter_lattice(e, d)
         if len(points) == 0:
             _fail(scene.path, f"{label} radius = {e.radius:g} m holds no particle of the "
@@ -75,16 +78,14 @@ def _check_emitters(scene: Scene) -> None:
         centers = [k.center for k in e.keyframe] or [e.center]
         for center in centers:
             p = np.asarray(center) + plane
-            out = [k for k in range(3) if p[:, k].min() < c.min[k] + r - tol
-                   or p[:, k].max() > c.max[k] - r + tol]
+            out = _beyond(scene, p.min(axis=0), p.max(axis=0), r)
             if out:
                 _fail(scene.path, f"{label} at center {_show(tuple(center))} reaches outside "
                       f"the container (min {_show(c.min)}, max {_show(c.max)}, less "
                       f"particle_radius {r:g} m) along {', '.join('xyz'[k] for k in out)}: "
                       "move it or make it smaller")
             q = np.asarray(center) + nozzle
-            near = [k for k in range(3) if q[:, k].min() < c.min[k] + d - tol
-                    or q[:, k].max() > c.max[k] - d + tol]
+            near = _beyond(scene, q.min(axis=0), q.max(axis=0), d)
             if near:
                 _fail(scene.path, f"{label} at center {_show(tuple(center))} faces a container "
                       f"wall along {', '.join('xyz'[k] for k in near)} too closely: it holds "
@@ -104,11 +105,18 @@ def _flow_mesh(scene: Scene, make: Callable[[], Any]):
         _fail(scene.path, str(e))
 
 
+def _beyond(scene: Scene, lo, hi, margin: float) -> list[int]:
+    """The axes along which the box lo..hi comes closer than ``margin`` (m)
+    to the container's walls, or past them (to rounding)."""
+    c = scene.container
+    tol = bound_tolerance(c.min, c.max)
+    return [k for k in range(3)
+            if lo[k] < c.min[k] + margin - tol or hi[k] > c.max[k] - margin + tol]
+
+
 def _check_inside(scene: Scene, label: str, shape) -> None:
     c, r = scene.container, scene.simulation.particle_radius
-    tol = bound_tolerance(c.min, c.max)
-    out = [k for k in range(3) if shape.lo[k] < c.min[k] + r - tol
-           or shape.hi[k] > c.max[k] - r + tol]
+    out = _beyond(scene, shape.lo, shape.hi, r)
     if out:
         _fail(scene.path, f"{label} mesh (min {_show(tuple(shape.lo.tolist()))}, max "
               f"{_show(tuple(shape.hi.tolist()))}) reaches outside the container (min "

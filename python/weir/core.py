@@ -327,7 +327,13 @@ class Solver:
                 order = range(rows - 1, 0, -1) if n > old else range(1, rows)
                 for k in order:
                     buf[k * n: k * n + keep] = buf[k * old: k * old + keep]
-            view = buf[: rows * n]
+        self._views(n)
+
+    def _views(self, n: int) -> None:
+        """Point the particle arrays at the first n particles of their
+        buffers, row k at k * n."""
+        for name, rows, _, _ in self._ROWS:
+            view = self._store[name][: rows * n]
             setattr(self, name, view.reshape(rows, n) if rows > 1 else view)
         self.n = n
 
@@ -375,10 +381,7 @@ class Solver:
             tmp = scratch.view(dtype)[: rows * m].reshape(rows, m)
             np.compress(mask, a, axis=1, out=tmp)
             self._store[name][: rows * m] = tmp.reshape(-1)
-        self.n = m  # the rows now lie at k * m: new views, nothing to move
-        for name, rows, dtype, _ in self._ROWS:
-            view = self._store[name][: rows * m]
-            setattr(self, name, view.reshape(rows, m) if rows > 1 else view)
+        self._views(m)  # the rows now lie at k * m: nothing to move
         return gone
 
     def _set_boundary(self, boundary, surface, bodies=None) -> None:

@@ -158,7 +158,53 @@ class Emitter:
         return len(self.points) * self.layers_by(self.stop)
 
 
-class MeshEmitter:
+class ClosedMesh:
+    """A closed mesh of an emitter or sink table, placed: its inside test.
+
+    Parameters
+    ----------
+    table : weir.tables.Emitter or weir.tables.Sink
+        With ``mesh``.
+    label : str
+        ``[[emitter]] #N`` or ``[[sink]] #N``, for messages.
+    lacks : str
+        What a mesh that is not closed has not, and what to do instead.
+    """
+
+    def __init__(self, table: Any, label: str, lacks: str):
+        from types import SimpleNamespace
+
+        from .inside import RayCrossings
+        from .mesh import load_mesh
+
+        mesh = load_mesh(SimpleNamespace(mesh=table.mesh, shape=None, scale=table.scale,
+                                         rotation=table.rotation,
+                                         translation=table.translation), ".")
+        if not mesh.is_watertight:
+            raise WeirError(f"{label} mesh {table.mesh}: not closed (watertight), so it has no "
+                            f"{lacks}")
+        self.table = table
+        self.inside = RayCrossings(mesh)
+        self.lo, self.hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
+        self.volume = float(mesh.volume)
+
+    def holding(self, pos: np.ndarray) -> np.ndarray:
+        """(n,) whether each (3, n) position is inside the mesh."""
+        near = _in_box(pos, self.lo, self.hi)
+        out = np.zeros(pos.shape[1], dtype=bool)
+        if near.any():
+            out[near] = self.inside.contains(pos[:, near].T)
+        return out
+
+
+class SinkMesh(ClosedMesh):
+    """A ``[[sink]]`` that is a closed mesh."""
+
+    def __init__(self, table: Any, label: str = "[[sink]]"):
+        super().__init__(table, label, "inside; close its holes, or use a box (min, max)")
+
+
+class MeshEmitter(ClosedMesh):
     """A closed mesh that keeps its inside full of liquid moving at its
     velocity v: each step it adds a particle at every point of a lattice of
     spacing d that moves with v (so the new particles fall into the rows of
@@ -179,16 +225,9 @@ class MeshEmitter:
     """
 
     def __init__(self, table: Any, spacing: float, end: float, label: str):
-        from .inside import RayCrossings
-        from .mesh import load_mesh
-
-        mesh = load_mesh(_placed(table), ".")
-        if not mesh.is_watertight:
-            raise WeirError(f"{label} mesh {table.mesh}: not closed (watertight), so it has no "
-                            "inside to fill; close its holes, or use a disc or rectangle")
-        self.table, self.d = table, spacing
-        self.inside = RayCrossings(mesh)
-        self.lo, self.hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
+        super().__init__(table, label,
+                         "inside to fill; close its holes, or use a disc or rectangle")
+        self.d = spacing
         self.velocity = np.asarray(table.velocity, dtype=np.float64)
         self.start = table.start
         self.stop = end if table.stop is None else min(table.stop, end)
@@ -196,7 +235,6 @@ class MeshEmitter:
         axes = [(np.arange(-1, math.ceil((h - l) / spacing) + 1) + 0.5) * spacing
                 for l, h in zip(self.lo, self.hi)]
         self.grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3) + self.lo
-        self.volume = float(mesh.volume)
 
     def running(self, time: float) -> bool:
         return self.start - 1e-12 <= time < self.stop
@@ -220,15 +258,12 @@ class MeshEmitter:
                    for k in range(3))
         return int(math.ceil(len(self.grid) + rate * (self.stop - self.start)))
 
-    def holding(self, pos: np.ndarray) -> np.ndarray:
-        """(n,) whether each (3, n) position is inside the mesh."""
-        near = np.ones(pos.shape[1], dtype=bool)
-        for k in range(3):
-            near &= (pos[k] >= self.lo[k]) & (pos[k] <= self.hi[k])
-        out = np.zeros(pos.shape[1], dtype=bool)
-        if near.any():
-            out[near] = self.inside.contains(pos[:, near].T)
-        return out
+def _in_box(pos: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n,) whether each (3, n) position lies in the box lo..hi."""
+    inside = np.ones(pos.shape[1], dtype=bool)
+    for k in range(3):
+        inside &= (pos[k] >= lo[k]) & (pos[k] <= hi[k])
+    return inside
 
 
 def solver_box(container: Any, support: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -363,9 +398,7 @@ class Flow:
         reach = ROOM * self.d
         lo, hi = points.min(axis=0) - reach, points.max(axis=0) + reach
         pos = solver.pos
-        near = np.ones(solver.n, dtype=bool)
-        for k in range(3):
-            near &= (pos[k] >= lo[k]) & (pos[k] <= hi[k])
+        near = _in_box(pos, lo, hi)
         if not near.any():
             return np.ones(len(points), dtype=bool)
         gap, _ = cKDTree(pos[:, near].T).query(points, distance_upper_bound=reach)
@@ -380,35 +413,9 @@ class Flow:
         for sink in self.sink_meshes:
             gone |= sink.holding(pos)
         for lo, hi in self.sinks:
-            inside = np.ones(solver.n, dtype=bool)
-            for k in range(3):
-                inside &= (pos[k] >= lo[k]) & (pos[k] <= hi[k])
-            gone |= inside
+            gone |= _in_box(pos, lo, hi)
         for k, upper, face in self.open:
             gone |= pos[k] > face if upper else pos[k] < face
         removed = solver.keep(~gone) if gone.any() else 0
         self.removed += removed
         return removed
-
-
-def _placed(table: Any) -> Any:
-    """The mesh of an emitter or sink table, as ``weir.mesh.load_mesh`` takes it."""
-    from types import SimpleNamespace
-
-    return SimpleNamespace(mesh=table.mesh, shape=None, scale=table.scale,
-                           rotation=table.rotation, translation=table.translation)
-
-
-class SinkMesh(MeshEmitter):
-    """A closed mesh sink: the inside test of a mesh emitter."""
-
-    def __init__(self, table: Any, label: str = "[[sink]]"):
-        from .inside import RayCrossings
-        from .mesh import load_mesh
-
-        mesh = load_mesh(_placed(table), ".")
-        if not mesh.is_watertight:
-            raise WeirError(f"{label} mesh {table.mesh}: not closed (watertight), so it has no "
-                            "inside; close its holes, or use a box (min, max)")
-        self.inside = RayCrossings(mesh)
-        self.lo, self.hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])

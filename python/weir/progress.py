@@ -109,8 +109,8 @@ class Progress:
             return
         rate = steps_done / elapsed if elapsed > 0 else float("inf")
         eta = (steps_total - steps_done) / rate if rate > 0 else 0.0
-        count = f" | {stats.particles:,} particles" if count else ""
-        text = (f"frame {stats.frame}/{frames}{count} | {rate:.1f} steps/s | "
+        particles = f" | {stats.particles:,} particles" if count else ""
+        text = (f"frame {stats.frame}/{frames}{particles} | {rate:.1f} steps/s | "
                 f"iter {stats.iterations_mean:.1f} | err {100 * stats.density_error_avg:.2f}% avg "
                 f"{100 * stats.density_error_p99:.2f}% p99 | ETA {clock(eta)} | "
                 f"write {export_time:.2f} s")

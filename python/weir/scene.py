@@ -411,20 +411,28 @@ def _sequence(obstacle: Obstacle, label: str, path: Path | None, base: Path) -> 
     return dataclasses.replace(obstacle, mesh_sequence=pattern)
 
 
+def _parse_keys(raw: tuple, cls: type, label: str, path: Path | None, one: str) -> tuple:
+    """The keyframe tables ``raw`` of ``label`` as ``cls``, two or more, by
+    increasing time; ``one`` ends the message for a single key."""
+    keys = tuple(schema.parse_table(k, cls, f"{label} keyframe #{i}", path)
+                 for i, k in enumerate(raw, 1))
+    if len(keys) < 2:
+        _fail(path, f"{label} has one {one}")
+    for i in range(1, len(keys)):
+        if not keys[i].time > keys[i - 1].time:
+            _fail(path, f"{label} keyframe #{i + 1} time = {keys[i].time:g} s is not after "
+                  f"keyframe #{i}'s {keys[i - 1].time:g} s: list the keys in time order")
+    return keys
+
+
 def _keyframes(obstacle: Obstacle, label: str, path: Path | None) -> Obstacle:
     """An animated obstacle with its keyframes checked (two or more, times
     increasing) and its translation and rotation set to its pose at t = 0."""
     if not obstacle.keyframe:
         return obstacle
-    keys = tuple(schema.parse_table(k, Keyframe, f"{label} keyframe #{i}", path)
-                 for i, k in enumerate(obstacle.keyframe, 1))
-    if len(keys) < 2:
-        _fail(path, f"{label} has one [[obstacle.keyframe]]: give two or more (time, "
-              "translation, rotation), or none and a static translation and rotation")
-    for i in range(1, len(keys)):
-        if not keys[i].time > keys[i - 1].time:
-            _fail(path, f"{label} keyframe #{i + 1} time = {keys[i].time:g} s is not after "
-                  f"keyframe #{i}'s {keys[i - 1].time:g} s: list the keys in time order")
+    keys = _parse_keys(obstacle.keyframe, Keyframe, label, path,
+                       "[[obstacle.keyframe]]: give two or more (time, translation, rotation), "
+                       "or none and a static translation and rotation")
     if obstacle.translation != (0.0, 0.0, 0.0) or obstacle.rotation != (0.0, 0.0, 0.0):
         _fail(path, f"{label} has both keyframes and a static translation or rotation: give "
               "its place in the keyframes only (scale stays in [[obstacle]])")
@@ -466,15 +474,9 @@ def _emitter(emitter: Emitter, label: str, path: Path | None) -> Emitter:
         if emitter.center is None:
             _fail(path, f"{label} is missing the key 'center' (m)")
         return emitter
-    keys = tuple(schema.parse_table(k, EmitterKey, f"{label} keyframe #{i}", path)
-                 for i, k in enumerate(emitter.keyframe, 1))
-    if len(keys) < 2:
-        _fail(path, f"{label} has one [[emitter.keyframe]]: give two or more (time, center), "
-              "or none and a center")
-    for i in range(1, len(keys)):
-        if not keys[i].time > keys[i - 1].time:
-            _fail(path, f"{label} keyframe #{i + 1} time = {keys[i].time:g} s is not after "
-                  f"keyframe #{i}'s {keys[i - 1].time:g} s: list the keys in time order")
+    keys = _parse_keys(emitter.keyframe, EmitterKey, label, path,
+                       "[[emitter.keyframe]]: give two or more (time, center), or none and a "
+                       "center")
     if emitter.center is not None and tuple(emitter.center) != tuple(keys[0].center):
         _fail(path, f"{label} has both keyframes and a center {_show(emitter.center)} that is "
               "not the first key's: give its place in the keyframes only")
