@@ -209,6 +209,33 @@ def test_a_sphere_dropped_half_a_metre_into_a_tank_sinks_without_leaks(tmp_path,
     assert body["position"][2] < 0.04 + R and abs(body["velocity"][2]) < 0.01
 
 
+def test_adaptive_steps_move_the_bodies_and_resume_to_the_same_bytes(tmp_path):
+    """A step taken again at half the size puts the bodies back where it
+    started, and the resume replays those tries. Measured: 1 to 2 retries a
+    frame in frames 1-8 (the tank settling), the sphere at 3.1 m/s when it
+    meets the water, on the floor at rest by frame 15, nothing inside it."""
+    path = tmp_path / "scene.toml"
+    path.write_text(SPHERE.format(gravity="[0.0, 0.0, -9.81]", fps=25, frames=15, top=0.8,
+                                  water_min=[0.0, 0.0, 0.0], water_max=[0.6, 0.6, 0.2],
+                                  z=0.74, speed=0.0))
+    scene = load_scene(path, {"simulation": {"adaptive": True}})
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    bake(scene, whole, progress=False)
+    frames = [json.loads(line)["stats"] for line in (whole / "frames.jsonl").read_text()
+              .splitlines()]
+    assert sum(f["retries"] for f in frames[:6]) > 0  # the replay has tries to make
+    assert [f["leaks"] for f in frames] == [0] * 15
+    assert min(bodies(whole, f)[0]["velocity"][2] for f in range(1, 16)) == pytest.approx(
+        -FALL, rel=0.02)
+    body = bodies(whole, 15)[0]
+    assert body["position"][2] < 0.04 + R and abs(body["velocity"][2]) < 0.01
+    bake(scene, part, frames=6, progress=False, threads=1)
+    assert bake(scene, part, progress=False, resume=True).status == "complete"
+    names = [f"frame_{f:04d}.ply" for f in range(7, 16)] + [
+        f"bodies/frame_{f:04d}.json" for f in range(7, 16)]
+    assert [n for n in names if (whole / n).read_bytes() != (part / n).read_bytes()] == []
+
+
 def momentum(out, frame, body_mass):
     from weir.ply import read_ply
 

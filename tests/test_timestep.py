@@ -197,14 +197,6 @@ def test_bad_adaptive_keys_are_refused_with_the_fix(keys, message):
         parse_scene(table)
 
 
-def test_adaptive_steps_with_rigid_bodies_are_refused(tmp_path):
-    table = adaptive({**DROP, "rigid_body": [{"shape": "box", "scale": [0.05, 0.05, 0.05],
-                                              "translation": [0.2, 0.1, 0.05],
-                                              "density": 500.0}]})
-    with pytest.raises(SceneError, match="rigid_body"):
-        parse_scene(table)
-
-
 def test_a_fixed_step_scene_keeps_its_hash_keys():
     assert "adaptive" not in parse_scene(DROP).to_dict()["simulation"]
     keys = parse_scene(adaptive(DROP)).to_dict()["simulation"]

@@ -272,6 +272,9 @@ class _Bake:
         self.deforming = obstacles.deforming if obstacles is not None else []
         self.world = None  # Bullet's, for the rigid bodies (weir.rigid)
         self.forces: list[np.ndarray] = []  # the fluid's on them, every step
+        #: With adaptive steps, Bullet's every step as (step, dt, end): a
+        #: step taken again is listed again, and a resume replays them all.
+        self.attempts: list[tuple[float, float, float]] = []
         if scene.rigid_bodies:
             from .rigid import World
 
@@ -312,9 +315,7 @@ class _Bake:
                 raise WeirError(f"cannot resume: the state in {self.out} does not hold the "
                                 "fluid's forces on the rigid bodies; bake again without --resume")
             self.forces = list(snapshot.body_forces)
-            for k in range(self.steps):
-                self.world.step(self.forces[k - 1] if k else np.zeros_like(self.forces[0]),
-                                (k + 1) * self.scene.step_time)
+            self._replay_bodies(snapshot)
         kept = [r for r in manifest.frame_records(record) if r["frame"] <= snapshot.frame]
         if [r["frame"] for r in kept] != list(range(1, snapshot.frame + 1)) or any(
                 r["stats"] is None for r in kept):
@@ -329,6 +330,28 @@ class _Bake:
         self.started = record.get("started", self.started)
         self.resumed = list(record.get("resumed", [])) + [
             {"at": now(), "from_frame": snapshot.frame}]
+
+    def _replay_bodies(self, snapshot: state.Snapshot) -> None:
+        """Bullet through the snapshot's steps again, each with the fluid's
+        force of the step before, as the bake stepped it."""
+        zero = np.zeros((len(self.world.ids), 6))
+        if not self.sizes.adaptive:
+            dt = self.scene.step_time
+            for k in range(self.steps):
+                self.world.step(self.forces[k - 1] if k else zero, (k + 1) * dt, dt)
+            return
+        tried = snapshot.body_steps
+        if tried is None or (self.steps and (not len(tried) or int(tried[-1, 0]) != self.steps)):
+            raise WeirError(f"cannot resume: the state in {self.out} does not hold the sizes "
+                            "of the rigid bodies' steps; bake again without --resume")
+        self.attempts = [tuple(float(v) for v in a) for a in tried]
+        for i, (step, dt, end) in enumerate(self.attempts):
+            k = int(step)
+            if i == 0 or self.attempts[i - 1][0] != step:
+                self.world.mark()
+            self.world.step(self.forces[k - 2] if k > 1 else zero, end, dt)
+            if i + 1 < len(self.attempts) and self.attempts[i + 1][0] == step:
+                self.world.rewind()
 
     def _records(self) -> Iterator[dict[str, Any]]:
         """The frame lines of the frames done."""
@@ -439,6 +462,8 @@ class _Bake:
             frame=frame, steps=self.steps, pos=s.pos, vel=s.vel, density=s.density,
             pressure=s.pressure, ids=s.ids, scene_hash=self.hash,
             threads=self.scene.simulation.threads, body_forces=forces,
+            body_steps=(np.array(self.attempts, dtype=np.float64).reshape(-1, 3)
+                        if self.world is not None and self.sizes.adaptive else None),
             next_id=self.flow.next_id, held=self.flow.held if self.flow.held.size else None,
             clock=((self.time, self.sizes.proposal, self.sizes.last) if self.sizes.adaptive
                    else None)))
@@ -463,13 +488,18 @@ class _Bake:
         try:
             # what falls due since the last step's start: the same whatever this one's size
             self.flow.before(self.solver, start, self.sizes.last)
+            bodies = self.sizes.adaptive and self.world is not None
             if self.sizes.adaptive:
                 self.solver.save()
+            if bodies:
+                self.world.mark()
             while True:
                 if self.sizes.adaptive:
                     self.solver.set_time_step(dt)
                 if self.motions or self.world is not None:
                     self._move_bodies(start, end, dt)
+                if bodies:
+                    self.attempts.append((self.steps, dt, end))
                 st = self.solver.step()
                 if self.steps == 1:
                     self.first_compression = st.max_density_error
@@ -481,6 +511,8 @@ class _Bake:
                     raise SimulationError(self._blow_up_message(frame, st, dt, end))
                 dt, end = half, start + half
                 self.solver.restore()
+                if bodies:
+                    self.world.rewind()
                 self.retries += 1
                 retried = True
             self.flow.hold(self.solver, end)
@@ -510,10 +542,9 @@ class _Bake:
         if self.world is not None:
             before = self.world.pose
             self.world.step(self.forces[-1] if self.forces
-                            else np.zeros((len(self.world.ids), 6)), end)
+                            else np.zeros((len(self.world.ids), 6)), end, dt)
             after = self.world.pose
-            self.obstacles.record_rigid(self.steps - 1, before)
-            self.obstacles.record_rigid(self.steps, after)
+            self.obstacles.record_rigid(start, end, before, after)
             pose, prev = np.concatenate([pose, after]), np.concatenate([prev, before])
         self.solver.move_bodies(pose, prev)
 

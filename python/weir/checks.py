@@ -253,9 +253,6 @@ def _check_adaptive(scene: Scene) -> None:
     if hi * sim.fps > 1.0 + STEP_SLACK:
         _fail(scene.path, f"[simulation] max_time_step = {hi!r} s is longer than a frame "
               f"(1/fps = {1 / sim.fps:.4g} s); set it to at most {1 / sim.fps:.4g} s")
-    if scene.rigid_bodies:
-        _fail(scene.path, "[simulation] adaptive = true does not work with [[rigid_body]] yet "
-              "(Bullet steps at a fixed size): set adaptive = false for this scene")
 
 
 def _bad_axes(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:

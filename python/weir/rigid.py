@@ -15,6 +15,9 @@ Bullet is deterministic when its world is built afresh and stepped with the
 same inputs, not across a saved and restored state with contacts; so the
 fluid's force on each body is kept for every step, and a resumed bake
 builds the world again and replays those forces up to where it resumes.
+With adaptive steps a step taken again at half the size (``weir.timestep``)
+puts the bodies back where it started (``mark`` and ``rewind``), and the
+replay makes the same attempts in the same order.
 """
 from __future__ import annotations
 
@@ -94,6 +97,7 @@ class World:
         The container's interior corners, m.
     gravity : 3 floats, m/s^2
     time_step : float, s
+        The first step (Bullet's own size follows each ``step``).
     particle_radius : float, m
     """
 
@@ -119,6 +123,7 @@ class World:
         for mesh in statics:
             c.createMultiBody(0.0, self._concave(mesh))
         self.time_step = time_step
+        self._marked: list[Any] = []
         self.motions = [m for _, m in kinematic]
         self.kinematic = [c.createMultiBody(0.0, self._concave(mesh)) for mesh, _ in kinematic]
         self.ids, self.mass, self.start, self.axes0 = [], [], [], []
@@ -147,30 +152,49 @@ class World:
             self.pb.GEOM_MESH, vertices=mesh.vertices.tolist(),
             indices=mesh.faces.ravel().tolist(), flags=self.pb.GEOM_FORCE_CONCAVE_TRIMESH)
 
-    def _place_kinematic(self, time: float) -> None:
-        """The animated obstacles where the step that ends at ``time`` (s)
-        ends, moving as over that step."""
+    def _place_kinematic(self, time: float, dt: float) -> None:
+        """The animated obstacles where the step of ``dt`` that ends at
+        ``time`` (s) ends, moving as over that step."""
         from scipy.spatial.transform import Rotation
 
-        c, dt = self.client, self.time_step
+        c = self.client
         for body, m in zip(self.kinematic, self.motions):
             (r1, t1), (r0, t0) = m.pose(time), m.pose(time - dt)
             turn = Rotation.from_matrix(r1 @ r0.T).as_rotvec() / dt
             c.resetBasePositionAndOrientation(body, t1.tolist(), _quaternion(r1))
             c.resetBaseVelocity(body, ((t1 - t0) / dt).tolist(), turn.tolist())
 
-    def step(self, forces: np.ndarray, time: float) -> None:
-        """Advance one time step, which ends at ``time`` (s), with the
-        fluid's ``forces`` (nbody, 6: force in N, moment about the origin
-        in N m) on the bodies."""
+    def step(self, forces: np.ndarray, time: float, dt: float) -> None:
+        """Advance one time step of ``dt``, which ends at ``time`` (s), with
+        the fluid's ``forces`` (nbody, 6: force in N, moment about the
+        origin in N m) on the bodies."""
         c = self.client
-        self._place_kinematic(time)
+        if dt != self.time_step:
+            c.setPhysicsEngineParameter(fixedTimeStep=dt)
+            self.time_step = dt
+        self._place_kinematic(time, dt)
         for body, f in zip(self.ids, np.asarray(forces, dtype=np.float64)):
             com = np.asarray(c.getBasePositionAndOrientation(body)[0])
             torque = f[3:] - np.cross(com, f[:3])  # about the centre of mass
             c.applyExternalForce(body, -1, f[:3].tolist(), com.tolist(), self.pb.WORLD_FRAME)
             c.applyExternalTorque(body, -1, torque.tolist(), self.pb.WORLD_FRAME)
         c.stepSimulation()
+        self.pose = self.poses()
+
+    def mark(self) -> None:
+        """Keep the bodies' places and velocities, for ``rewind``. Bullet's
+        own saveState serializes every collision mesh (about 90 ms for a
+        20K-triangle obstacle), too slow for every step."""
+        c = self.client
+        self._marked = [(c.getBasePositionAndOrientation(b), c.getBaseVelocity(b))
+                        for b in self.ids]
+
+    def rewind(self) -> None:
+        """The bodies back where ``mark`` kept them."""
+        c = self.client
+        for body, ((com, q), (v, w)) in zip(self.ids, self._marked):
+            c.resetBasePositionAndOrientation(body, com, q)
+            c.resetBaseVelocity(body, v, w)
         self.pose = self.poses()
 
     def _turn(self, k: int, quaternion: Sequence[float]) -> np.ndarray:

@@ -102,8 +102,7 @@ class Solids:
         self._nearest: dict[int, _ClosestPoints] = {}
         self._motions: list | None = None
         self._deformations: dict[int, Any] = {}
-        self.rigid_poses: dict[int, list] = {}
-        self._dt = float(scene.step_time)
+        self.rigid_poses: dict[float, list] = {}
         #: Fluid particles the last ``carve`` left out.
         self.carved = 0
 
@@ -149,19 +148,19 @@ class Solids:
 
     def _rigid_pose(self, k: int):
         """Rigid body k's move from t = 0 at a time, as the bake last
-        recorded it for the step that ends then (``record_rigid``)."""
+        recorded it for the step that starts or ends then (``record_rigid``)."""
         def pose(time: float) -> tuple[np.ndarray, np.ndarray]:
-            step = int(round(time / self._dt))
-            if step == 0 and step not in self.rigid_poses:  # where they start
+            if not self.rigid_poses:  # where they start
                 return np.eye(3), np.zeros(3)
-            return self.rigid_poses[step][k]
+            return self.rigid_poses[min(self.rigid_poses, key=lambda t: abs(t - time))][k]
         return pose
 
-    def record_rigid(self, step: int, poses: np.ndarray) -> None:
-        """Keep the rigid bodies' poses (nrigid, 3, 4) after ``step`` steps
-        for the inside test; only the last two steps are kept."""
-        self.rigid_poses = {s: p for s, p in self.rigid_poses.items() if s >= step - 1}
-        self.rigid_poses[step] = [(p[:, :3], p[:, 3]) for p in poses]
+    def record_rigid(self, start: float, end: float, before: np.ndarray,
+                     after: np.ndarray) -> None:
+        """Keep the rigid bodies' poses (nrigid, 3, 4) where the step from
+        ``start`` to ``end`` (s) starts and ends, for the inside test."""
+        self.rigid_poses = {t: [(p[:, :3], p[:, 3]) for p in poses]
+                            for t, poses in ((start, before), (end, after))}
 
     def _moves(self, index: int) -> bool:
         return self.scene.solids[index].moving

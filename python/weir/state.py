@@ -28,7 +28,7 @@ STATE_DIR = "state"
 STATE_NAME = "state_{:04d}.npz"
 _STATE_FILE = re.compile(r"state_(\d{4,})\.npz")
 _ARRAYS = ("pos", "vel", "density", "pressure", "ids")
-_OPTIONAL = ("body_forces", "held")
+_OPTIONAL = ("body_forces", "held", "body_steps")
 #: Scene keys that may differ between an interrupted bake and its resume:
 #: what is written, not what is simulated; frames may grow; threads are
 #: checked apart so that the message can say so; the [resolution.NAME]
@@ -61,6 +61,10 @@ class Snapshot:
     body_forces : (steps, nrigid, 6) float64 array, optional
         The fluid's force and moment on each rigid body in every step so far
         (``weir.rigid``: a resume replays them through Bullet).
+    body_steps : (attempts, 3) float64 array, optional
+        With adaptive steps and rigid bodies: Bullet's every step so far as
+        (step number, size in s, end time in s), a step taken again at half
+        the size listed once per try (``weir.bake``).
     next_id : int
         The id the next emitted particle gets (``weir.flow``); -1: one past
         the largest id (a bake without emitters).
@@ -84,6 +88,7 @@ class Snapshot:
     next_id: int = -1
     held: np.ndarray | None = None
     clock: tuple[float, float, float] | None = None
+    body_steps: np.ndarray | None = None
 
 
 def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
