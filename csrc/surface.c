@@ -372,10 +372,12 @@ static int keep_out_one(const weir_sim *s, const float *x0s, float *xs, float *v
                     nrm[c] = -nrm[c];
         }
         float dist = sqrtf(dot3(d, d)), side = dot3(d, nrm);
+        /* an open border's pseudo-normal is zero: beside it there is no inside */
+        const int rim = nrm[0] == 0.0f && nrm[1] == 0.0f && nrm[2] == 0.0f;
         if (side < 0.0f || dist < r) {  /* inside, or overlapping the surface */
             float dir[3];
             for (int c = 0; c < 3; c++)
-                dir[c] = (side > 0.0f && dist > 1e-6f * r) ? d[c] / dist : nrm[c];
+                dir[c] = ((side > 0.0f || rim) && dist > 1e-6f * r) ? d[c] / dist : nrm[c];
             for (int c = 0; c < 3; c++)
                 x[c] = q[c] + out * dir[c];
             stop_into(s, t, q, v, n, i, dir, acc);

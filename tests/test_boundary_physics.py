@@ -551,10 +551,13 @@ def test_water_poured_into_an_open_cup_stays_in_it(method, tmp_path):
 def test_water_poured_on_an_open_sheet_flows_off_and_never_crosses_it(method, tmp_path):
     """A block of water falling 0.15 m onto a single 0.4 x 0.3 m sheet tilted
     20 degrees. Measured: no particle crosses the sheet; the water runs off
-    onto the floor. The paper's method kicks particles coming round the
-    sheet's border to 6-7 m/s (the baseline, and a closed slab: 3.5 m/s,
-    free fall from the block's top to the floor: 3.1 m/s); leaving out the
-    samples within r of the border halved that from 12-15 m/s."""
+    onto the floor at up to 3.3 m/s (the baseline 4.2; free fall from the
+    block's top to the floor: 3.1 m/s), at fixed steps of 1 and 2 ms and
+    adaptive ones. Before the sheet's rim had no inside (mesh.pseudo_normals),
+    water passing beside the rim below the sheet's plane was put on the rim
+    as if it had gone through: rows of particles met there, the paper's
+    method kicked them to 6-7 m/s at 1 ms, 15.6 at 1.5 ms, and blew up at 2
+    ms and with adaptive steps (pairs 0.5 mm apart that no pressure parts)."""
     ramp = trimesh.Trimesh([[-0.2, -0.15, 0], [0.2, -0.15, 0], [0.2, 0.15, 0], [-0.2, 0.15, 0]],
                            [[0, 1, 2], [0, 2, 3]])
     ramp.apply_transform(trimesh.transformations.rotation_matrix(math.radians(20), [0, 1, 0]))
@@ -562,7 +565,23 @@ def test_water_poured_on_an_open_sheet_flows_off_and_never_crosses_it(method, tm
                               (0.3, 0.2, 0.2), 1.0)
     assert sum(s.leaks for s in stats) == 0
     assert (p[:, 2] < 0.1).mean() > 0.5  # most of it on the floor, past the sheet
-    assert max(s.max_speed for s in stats) < (8.0 if method == "nie" else 5.5)
+    assert max(s.max_speed for s in stats) < (4.0 if method == "nie" else 5.5)
+
+
+def test_an_open_border_has_no_inside():
+    """The pseudo-normals of a sheet's rim are zero, so that the keep-out
+    does not take a point beside the rim for one through the sheet; a
+    closed mesh has none."""
+    from weir.mesh import pseudo_normals
+
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 0]],
+                            [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+    n = pseudo_normals(sheet)  # face, corners a b c, edges ab bc ca
+    assert np.allclose(n[:, 0], [0, 0, 1])
+    assert np.allclose(n[:, 1:3], 0) and np.allclose(n[:, 3], [0, 0, 1])  # rim corners; the centre
+    assert np.allclose(n[:, 4], 0) and np.allclose(n[:, 5:], [0, 0, 1])  # the rim; inner edges
+    box = pseudo_normals(trimesh.creation.box())
+    assert np.allclose(np.linalg.norm(box, axis=2), 1.0)
 
 
 @pytest.mark.parametrize("scale, kept", [(0.025, 0), (0.035, 5)])

@@ -237,7 +237,7 @@ def pseudo_normals(mesh: Any) -> np.ndarray:
     corners a, b, c (angle-weighted face normals around them) and those of
     its edges ab, bc, ca (the sum of the faces' on them), which tell a point
     inside from one outside wherever its closest surface point lies
-    (Baerentzen and Aanaes 2005)."""
+    (Baerentzen and Aanaes 2005); zero on an open border."""
     return pseudo_normals_of(np.asarray(mesh.vertices, dtype=np.float64),
                              np.asarray(mesh.faces), np.asarray(mesh.faces_unique_edges),
                              len(mesh.edges_unique))
@@ -262,6 +262,15 @@ def pseudo_normals_of(vertices: np.ndarray, faces: np.ndarray, face_edges: np.nd
     np.add.at(corner, faces.ravel(), (angles(tri)[:, :, None] * fn[:, None, :]).reshape(-1, 3))
     edge = np.zeros((nedges, 3))
     np.add.at(edge, face_edges.ravel(), np.repeat(fn, 3, axis=0))
+    # An open border (an edge of one face) has no inside: beside a sheet's
+    # rim a point below its plane has not gone through it. Zero there, so
+    # that the keep-out (surface.c) holds only the gap, not a side.
+    border = np.bincount(face_edges.ravel(), minlength=nedges)[face_edges] == 1  # (m, 3)
+    rim = np.zeros(len(vertices), dtype=bool)
+    for j in range(3):
+        rim[faces[border[:, j], j]] = rim[faces[border[:, j], (j + 1) % 3]] = True
+    corner[rim] = 0.0
+    edge[face_edges[border]] = 0.0
     corners = unit(corner)[faces]                              # (m, 3, 3)
     edges = unit(edge)[face_edges]                             # (m, 3, 3): ab, bc, ca
     return np.concatenate([fn[:, None, :], corners, edges], axis=1)
