@@ -94,20 +94,23 @@ def test_a_box_as_dense_as_water_stays_where_it_is_put(tmp_path):
     assert np.linalg.norm(np.subtract(start, [0.25, 0.25, 0.1])) < 0.01
 
 
-def test_a_resumed_bake_replays_the_bodies_and_writes_the_same_bytes(tmp_path):
+@pytest.mark.parametrize("adaptive", [True, False])
+def test_a_resumed_bake_replays_the_bodies_and_writes_the_same_bytes(tmp_path, adaptive):
     path = tmp_path / "scene.toml"
     path.write_text(TANK.format(frames=4, z=0.23, density=500.0))
+    scene = load_scene(path, {"simulation": {"adaptive": adaptive}})
     whole, part = tmp_path / "whole", tmp_path / "part"
-    bake(load_scene(path), whole, progress=False)
-    bake(load_scene(path), part, frames=2, progress=False, threads=2)
-    assert bake(load_scene(path), part, progress=False, resume=True).status == "complete"
+    bake(scene, whole, progress=False)
+    bake(scene, part, frames=2, progress=False, threads=2)
+    assert bake(scene, part, progress=False, resume=True).status == "complete"
     names = [f"frame_{f:04d}.ply" for f in range(1, 5)] + [
         f"bodies/frame_{f:04d}.json" for f in range(1, 5)]
     differ = [n for n in names if (whole / n).read_bytes() != (part / n).read_bytes()]
     assert not differ
     body = bodies(whole, 4)[0]
     assert body["name"] == "rigid_body_1" and set(body) == {
-        "name", "position", "quaternion", "velocity", "angular_velocity", "force"}
+        "name", "position", "quaternion", "velocity", "angular_velocity", "force", "impulse"}
+    assert np.linalg.norm(body["impulse"]) > 0.0
 
 
 PUSHED = """
@@ -271,7 +274,7 @@ def test_a_sphere_hitting_water_hands_it_its_momentum(tmp_path, method):
         total, wall = momentum(out, frame, mass)
         if wall < 4 * R:
             break
-        owed = 0.001 * np.asarray(bodies(out, frame)[0]["force"])
+        owed = np.asarray(bodies(out, frame)[0]["impulse"])
         assert np.linalg.norm(total + owed - brought) < 1e-4 * np.linalg.norm(brought)
         checked += 1
     assert checked >= 10

@@ -331,6 +331,14 @@ class _Bake:
         self.resumed = list(record.get("resumed", [])) + [
             {"at": now(), "from_frame": snapshot.frame}]
 
+    def _impulse(self, last: float, dt: float, forces: np.ndarray | None = None) -> np.ndarray:
+        """The force Bullet applies over a step of ``dt``: the fluid's of the
+        step before (``forces``, else the last kept), scaled so that the body
+        gets the impulse the fluid took over that step of ``last`` s."""
+        if forces is None:
+            forces = self.forces[-1] if self.forces else np.zeros((len(self.world.ids), 6))
+        return forces if last == dt else forces * (last / dt)
+
     def _replay_bodies(self, snapshot: state.Snapshot) -> None:
         """Bullet through the snapshot's steps again, each with the fluid's
         force of the step before, as the bake stepped it."""
@@ -345,13 +353,17 @@ class _Bake:
             raise WeirError(f"cannot resume: the state in {self.out} does not hold the sizes "
                             "of the rigid bodies' steps; bake again without --resume")
         self.attempts = [tuple(float(v) for v in a) for a in tried]
+        last = self.scene.step_time  # the size of the step before, as Steps.last
         for i, (step, dt, end) in enumerate(self.attempts):
             k = int(step)
             if i == 0 or self.attempts[i - 1][0] != step:
                 self.world.mark()
-            self.world.step(self.forces[k - 2] if k > 1 else zero, end, dt)
+            self.world.step(self._impulse(last, dt, self.forces[k - 2] if k > 1 else zero),
+                            end, dt)
             if i + 1 < len(self.attempts) and self.attempts[i + 1][0] == step:
                 self.world.rewind()
+            else:
+                last = dt
 
     def _records(self) -> Iterator[dict[str, Any]]:
         """The frame lines of the frames done."""
@@ -409,6 +421,7 @@ class _Bake:
         """Step through one frame and write it; False if stopped before its end."""
         start = time.perf_counter()
         records, sizes = [], []
+        self.frame_impulse, self.frame_span = 0.0, 0.0  # on the rigid bodies, N s; s
         crossed = None
         if self.inside:
             crossed = np.zeros(0, dtype=np.int64)  # ids
@@ -519,6 +532,8 @@ class _Bake:
             self.flow.after(self.solver)
             if self.world is not None:
                 self.forces.append(self.solver.body_forces()[len(self.motions):])
+                self.frame_impulse = self.frame_impulse + self.forces[-1] * dt
+                self.frame_span += dt
         except SimulationError:
             raise
         except WeirError as e:
@@ -541,8 +556,7 @@ class _Bake:
         deform.shape_solver(self.solver, self.deforming, end, dt)
         if self.world is not None:
             before = self.world.pose
-            self.world.step(self.forces[-1] if self.forces
-                            else np.zeros((len(self.world.ids), 6)), end, dt)
+            self.world.step(self._impulse(self.sizes.last, dt), end, dt)
             after = self.world.pose
             self.obstacles.record_rigid(start, end, before, after)
             pose, prev = np.concatenate([pose, after]), np.concatenate([prev, before])
@@ -619,7 +633,9 @@ class _Bake:
                                          s.density, s.ids, self.export))
         if self.world is not None:
             name = f"{BODIES_DIR}/{FRAME_NAME.format(frame).replace('.ply', '.json')}"
-            bodies = self.world.state([b.name for b in self.scene.rigid_bodies], self.forces[-1])
+            bodies = self.world.state([b.name for b in self.scene.rigid_bodies],
+                                      self.frame_impulse / self.frame_span,
+                                      self.forces[-1] * self.sizes.last)
             try:
                 (self.out / BODIES_DIR).mkdir(exist_ok=True)
                 write_atomic(self.out / name, json.dumps({"bodies": bodies}, indent=1).encode())

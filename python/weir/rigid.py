@@ -217,13 +217,14 @@ class World:
         return [{"name": name, "mass": float(m), "centre_of_mass": [float(v) for v in c]}
                 for name, m, c in zip(names, self.mass, self.start)]
 
-    def state(self, names: Sequence[str], forces: np.ndarray) -> list[dict]:
+    def state(self, names: Sequence[str], forces: np.ndarray, owed: np.ndarray) -> list[dict]:
         """Each body for ``bodies/frame_NNNN.json``: its centre of mass, the
         orientation of its move from t = 0 as a quaternion [w, x, y, z],
-        velocities and ``forces`` (nbody, 6), the fluid's in the step that
-        ends now, which Bullet applies over the next one: the water has
-        already taken its reaction, so the body's momentum plus that force
-        times the step is what the exchange conserves."""
+        velocities, ``forces`` (nbody, 6), the fluid's mean over the frame,
+        and ``owed`` (nbody, 6), the impulse of the frame's last step, which
+        Bullet gives the body over the next step: the water has already
+        taken its reaction, so the body's momentum plus that impulse is what
+        the exchange conserves."""
         out = []
         for k, (body, name) in enumerate(zip(self.ids, names)):
             com, q = self.client.getBasePositionAndOrientation(body)
@@ -232,5 +233,6 @@ class World:
             out.append({"name": name, "position": [float(a) for a in com],
                         "quaternion": [s, x, y, z], "velocity": [float(a) for a in v],
                         "angular_velocity": [float(a) for a in w],
-                        "force": [float(a) for a in forces[k, :3]]})
+                        "force": [float(a) for a in forces[k, :3]],
+                        "impulse": [float(a) for a in owed[k, :3]]})
         return out
