@@ -180,7 +180,7 @@ def test_bake_through_the_operator_and_play_back(bpy_scene, blender, tmp_path):
     assert scene["fluid_mesh"][0]["velocity"] == [0.5, 0.0, 0.0]
     # Blender's float32 properties are written as the decimals they were set to.
     assert scene["simulation"]["time_step"] == 0.002
-    assert "adaptive" not in scene["simulation"]  # Adaptive Steps off: a fixed step
+    assert scene["simulation"]["adaptive"] is True  # Adaptive Steps, on by default
     assert scene["simulation"]["particle_radius"] == 0.025
     assert scene["simulation"]["frames"] == 3 and scene["simulation"]["fps"] == 25.0
     ring = np.loadtxt(cache / "input" / "obstacle_Ring.obj", usecols=(1, 2, 3),

@@ -101,14 +101,19 @@ def test_manifest(scene_dict, write_scene, run_weir, tmp_path):
                                              "velocity": [0.0, 0.0, 0.0]}]
     assert m["derived"]["particle_mass"] == pytest.approx(lattice_mass(0.025, 1000.0))
     assert m["derived"]["particle_mass"] == pytest.approx(1000 * 0.05**3, rel=1e-4)
-    assert m["derived"]["max_speed_allowed"] == pytest.approx(0.5 * 0.1 / 0.002)
+    # adaptive steps, the default: the speed allowed goes with the step
+    assert m["parameters"]["simulation"]["adaptive"] is True
+    assert m["derived"]["max_speed_allowed"] is None and m["steps_per_frame"] is None
+    fps = scene_dict["simulation"]["fps"]
+    lo, hi = scene_dict["simulation"]["time_step"] / 64, 1 / fps
+    assert m["adaptive"]["max_speed_allowed"] == pytest.approx([0.5 * 0.1 / hi, 0.5 * 0.1 / lo])
     assert m["particles"] == SMALL_SCENE_PARTICLES
-    assert m["steps_per_frame"] == 10
     assert m["frames"] == [1, 2, 3] and m["frames_requested"] == 3
     assert m["files"] == frame_names(out)
     assert [s["frame"] for s in m["frame_stats"]] == [1, 2, 3]
     for s in m["frame_stats"]:
-        assert s["steps"] == 10
+        assert s["steps"] * s["time_step_mean"] == pytest.approx(1 / fps, rel=1e-12)
+        assert s["time_step_min"] >= lo and s["time_step_max"] <= hi
         assert 3 <= s["iterations_mean"] <= s["iterations_max"] <= 50
         assert 0 <= s["density_error_avg"] <= 0.05
         assert s["density_error_max"] >= s["density_error_avg"]
@@ -198,7 +203,11 @@ def test_bake_api(scene_dict, write_scene, tmp_path):
     result = bake(scene, tmp_path / "api", frames=2, threads=1, progress=False)
     assert result.status == "complete" and result.frames == (1, 2)
     assert result.particles == SMALL_SCENE_PARTICLES
-    assert [s.steps for s in result.stats] == [10, 10]
+    fps = scene_dict["simulation"]["fps"]
+    assert [s.steps * s.time_step_mean for s in result.stats] == pytest.approx([1 / fps] * 2)
+    fixed = bake(scene.with_overrides({"simulation": {"adaptive": False}}), tmp_path / "fixed",
+                 frames=2, threads=1, progress=False)
+    assert [s.steps for s in fixed.stats] == [10, 10]
     assert result.out_dir == tmp_path / "api"
     assert frame_names(result.out_dir) == ["frame_0001.ply", "frame_0002.ply"]
 
@@ -448,7 +457,7 @@ def test_ctrl_c_stops_cleanly(scene_dict, write_scene, start_weir, tmp_path):
 def test_blow_up_names_the_frame(scene_dict, write_scene, run_weir, tmp_path):
     # time_step 0.015 s at 25 fps is 3 steps of 0.01333 s a frame, which allow
     # 0.5 * h / dt = 3.75 m/s; the column's first splash exceeds it.
-    scene_dict["simulation"].update(time_step=0.015, fps=25, frames=40)
+    scene_dict["simulation"].update(time_step=0.015, fps=25, frames=40, adaptive=False)
     out = tmp_path / "bake"
     result = run_weir("bake", write_scene(scene_dict), "--out", out, "--threads", "1")
     assert result.returncode == 1, result.stderr
@@ -470,6 +479,7 @@ def test_blow_up_names_the_frame(scene_dict, write_scene, run_weir, tmp_path):
 def test_initial_speed_beyond_the_limit_blows_up_at_frame_1(scene_dict, write_scene, tmp_path):
     from weir.errors import SimulationError
     scene_dict["fluid_box"][0]["velocity"] = [0.0, 0.0, 80.0]  # limit: 0.5 * 0.1 / 0.002 = 25 m/s
+    scene_dict["simulation"]["adaptive"] = False
     with pytest.raises(SimulationError, match=r"blew up at frame 1 \(step 1,"):
         bake(load_scene(write_scene(scene_dict)), tmp_path / "o", progress=False)
     assert manifest(tmp_path / "o")["status"] == "failed"
@@ -529,7 +539,10 @@ def test_default_scene_bakes_a_frame(run_weir, tmp_path):
     result = run_weir("bake", DAM_BREAK, "--out", out, "--frames", "1", timeout=600)
     assert result.returncode == 0, result.stderr
     check_frame(out / "frame_0001.ply", 20_736, box_max=(1.6, 0.6, 1.0))
-    assert manifest(out)["steps_per_frame"] == 40
+    m = manifest(out)
+    assert m["parameters"]["simulation"]["adaptive"] is True and m["steps_per_frame"] is None
+    first = m["frame_stats"][0]
+    assert first["steps"] * first["time_step_mean"] == pytest.approx(0.04, rel=1e-12)
 
 
 @pytest.mark.slow
@@ -698,7 +711,8 @@ def test_a_falling_particle_lands_on_the_frame_times(scene_dict, write_scene, tm
     z0 - g dt^2 N (N + 1) / 2 after N steps; frame 3 must be N = 102 steps of
     0.04 / 34 s (0.12 s simulated), not 99 steps of 0.0012 s (0.1188 s, 1.4
     mm higher)."""
-    scene_dict["simulation"].update(particle_radius=0.01, time_step=0.0012, fps=25, frames=3)
+    scene_dict["simulation"].update(particle_radius=0.01, time_step=0.0012, fps=25, frames=3,
+                                    adaptive=False)
     scene_dict["container"]["max"] = [0.5, 0.5, 1.0]
     scene_dict["fluid_box"] = [{"min": [0.24, 0.24, 0.8], "max": [0.26, 0.26, 0.82]}]
     path = write_scene(scene_dict)

@@ -31,7 +31,7 @@ RUNS = ("nie-even", "ihmsen-even", "nie-random", "ihmsen-random")
 #: radius 0.1 m; 20 steps per frame.
 SCENE = {
     "simulation": {"particle_radius": 0.025, "time_step": 0.002, "fps": 25, "frames": 2,
-                   "threads": 1},
+                   "threads": 1, "adaptive": False},
     "container": {"min": [0.0, 0.0, 0.0], "max": [0.6, 0.4, 0.5]},
     "fluid_box": [{"min": [0.0, 0.0, 0.0], "max": [0.25, 0.4, 0.35]}],
     "obstacle": [{"shape": "sphere", "scale": 0.2, "translation": [0.4, 0.2, 0.1]}],

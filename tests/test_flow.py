@@ -146,8 +146,10 @@ def test_a_disc_emits_its_volume_at_rest_density_and_its_speed(jet):
     core = (np.abs(along - 1.5 * 0.04) < D) & (axis < 0.03 - 2 * D)
     assert core.sum() >= 10
     assert abs(float(np.mean(last["density"][core])) / 1000.0 - 1.0) < 0.01
-    # and 12 layers' length of the column holds the disc's cross-section at rho0
-    slab = (along >= 0.5) & (along < 0.5 + 12 * D)
+    # and 12 layers' length of the column holds the disc's cross-section at
+    # rho0; the layers lie at (187.5 - k) d from the disc at 1 s, so the
+    # slab's ends are whole multiples of d, half-way between two layers
+    slab = (along >= 62 * D) & (along < 74 * D)
     assert abs(slab.sum() * D ** 3 / (math.pi * 0.03 ** 2 * 12 * D) - 1.0) < 0.03
 
 

@@ -172,12 +172,13 @@ def test_a_paddle_pushes_water_and_none_crosses_it(tmp_path, method, sampling):
     the water ahead of it up from 0.15 m to 0.33-0.45 m at 0.2 s, behind it
     down to 0.09-0.11 m; the largest speed 2.0-2.1 m/s, 3.9 for the
     baseline on the random sampling (its masses follow the sampling's
-    spread: a splash particle, no blow-up)."""
+    spread: a splash particle, no blow-up). At fixed 1 ms steps: adaptive
+    ones damp the bow wave by about a tenth (test_timestep.py's paddle)."""
     path = tmp_path / "scene.toml"
     path.write_text(PADDLE.replace('scale = [0.05, 0.3, 0.3]',
                                    f'scale = [0.05, 0.3, 0.3]\nsampling = "{sampling}"')
                     .replace("frames = 10", "frames = 5"))
-    scene = load_scene(path, {"simulation": {"method": method, "threads": 1}})
+    scene = load_scene(path, {"simulation": {"method": method, "threads": 1, "adaptive": False}})
     out = tmp_path / "out"
     bake(scene, out)
     rows = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]

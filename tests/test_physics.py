@@ -162,7 +162,7 @@ def _drop(tmp_path, time_step: float):
 
     scene = parse_scene({
         "simulation": {"particle_radius": 0.004, "time_step": time_step, "fps": 25,
-                       "frames": 8},
+                       "frames": 8, "adaptive": False},
         "container": {"min": [0.0, 0.0, 0.0], "max": [0.3, 0.2, 0.3]},
         "fluid_box": [{"min": [0.05, 0.05, 0.15], "max": [0.15, 0.15, 0.25]}]})
     return bake(scene, tmp_path / f"drop_{time_step:g}", threads=2, progress=False)

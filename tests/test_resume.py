@@ -405,7 +405,8 @@ def test_a_frame_costs_the_same_to_record_at_the_end_as_at_the_start(tmp_path, m
     from conftest import SMALL_SCENE
     from weir import manifest as record
     scene = load_scene(toml_file(tmp_path, {**SMALL_SCENE, "simulation": {
-        **SMALL_SCENE["simulation"], "time_step": 0.004, "fps": 250, "frames": 60}}))
+        **SMALL_SCENE["simulation"], "time_step": 0.004, "fps": 250, "frames": 60,
+        "adaptive": False}}))  # the clock of adaptive steps adds digits of its own
     written: dict[str, list[int]] = {"manifest.json": [], "state": []}
     real_write, real_save = record._write_atomic, state.write_atomic
 

@@ -181,8 +181,8 @@ BAD_SCENES = {
                         ["[fluid] xsph = 1500.0: must be between 0 and 1000 1/s"]),
     "xsph beyond a step": (_set("fluid", "xsph", 900.0),
                            ["[fluid] xsph = 900 1/s would smooth more than a particle's whole "
-                            "velocity in a step of 0.002 s (time_step); set xsph to at most "
-                            "500 1/s or time_step to at most 0.00111 s"]),
+                            "velocity in a step of 0.002 s (time_step, the first step); set xsph "
+                            "to at most 500 1/s or time_step to at most 0.00111 s"]),
     "negative mass": (_set("fluid", "mass", -1.0), ["[fluid] mass = -1.0: must be 0 or between 1e-12 and 1e6 kg"]),
     "flat container": (lambda d: d["container"].update(max=[0.6, 0.3, 0.0]),
                        ["[container] min = [0.0, 0.0, 0.0] must be below max", "(not on z)"]),

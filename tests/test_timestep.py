@@ -12,7 +12,7 @@ import pytest
 
 from conftest import toml_dumps
 from weir.bake import bake
-from weir.errors import SimulationError
+from weir.errors import SimulationError, WeirError
 from weir.ply import read_ply
 from weir.scene import SceneError, load_scene, parse_scene
 from weir.timestep import Steps
@@ -22,7 +22,7 @@ R = 0.004
 #: A 0.1 m cube of water 0.15 m above the floor (1,728 particles): it meets
 #: the floor at 1.7 m/s, 0.21 of the spacing in a step of 1 ms.
 DROP = {"simulation": {"particle_radius": R, "time_step": 0.001, "fps": 25, "frames": 7,
-                       "threads": 2},
+                       "threads": 2, "adaptive": False},
         "container": {"min": [0.0, 0.0, 0.0], "max": [0.3, 0.2, 0.3]},
         "fluid_box": [{"min": [0.05, 0.05, 0.15], "max": [0.15, 0.15, 0.25]}]}
 
@@ -66,8 +66,10 @@ def test_an_adaptive_bake_lands_on_frame_times_and_its_steps_follow_the_flow(tmp
     stats = lines(tmp_path / "bake")
     for s in stats:  # each frame's steps fill 1 / fps
         assert s["steps"] * s["time_step_mean"] == pytest.approx(0.04, rel=1e-12)
-    # in free fall the force condition sets the step: 0.25 sqrt(d / g) = 7.1 ms
-    assert stats[1]["time_step_max"] == pytest.approx(0.25 * math.sqrt(2 * R / 9.81), rel=1e-3)
+    # in free fall the force condition sets the step, 0.25 sqrt(d / g) = 7.1 ms,
+    # and the frame is split into equal steps within it: 6 of 6.7 ms
+    bound = 0.25 * math.sqrt(2 * R / 9.81)
+    assert stats[1]["time_step_max"] == pytest.approx(0.04 / math.ceil(0.04 / bound), rel=1e-3)
     # the impact (frame 5) takes steps of well under a millisecond
     assert stats[4]["time_step_min"] < 0.0005 < stats[0]["time_step_max"]
     assert all(s.density_error_p99 < 0.01 and s.density_error_avg < 0.01 for s in result.stats)
@@ -95,8 +97,9 @@ def test_the_progress_line_shows_each_frames_steps(tmp_path):
     assert "of adaptive steps of 1.56e-05 to 0.04 s" in result.stderr
     first = next(line for line in result.stderr.splitlines() if line.startswith("frame 1/2"))
     # last on the line, where a narrow terminal cuts it before the ETA:
-    # 1 ms, then up by 1.5 a step to 7.1 ms
-    assert "| ETA " in first and first.endswith("| 9 steps of 1-7.1 ms")
+    # 1 ms, then up by 1.5 a step; what is left of the frame in equal steps
+    # within the force condition's 7.1 ms
+    assert "| ETA " in first and first.endswith("| 9 steps of 1-6.9 ms")
 
 
 @pytest.mark.parametrize("solid, sampling", [(None, "even"), ("nie", "even"), ("nie", "random"),
@@ -128,7 +131,7 @@ def test_a_flat_drop_that_blows_up_at_a_fixed_step_lands_with_adaptive_ones(tmp_
 def test_two_cubes_meeting_head_on_land(tmp_path):
     # 0.85 m/s each: a fixed step of 1 ms closes 0.21 of the spacing a step and blows up
     table = {"simulation": {"particle_radius": R, "time_step": 0.001, "fps": 50, "frames": 3,
-                            "gravity": [0.0, 0.0, 0.0], "threads": 2},
+                            "gravity": [0.0, 0.0, 0.0], "threads": 2, "adaptive": False},
              "container": {"min": [0.0, 0.0, 0.0], "max": [1.2, 1.0, 1.0]},
              "fluid_box": [{"min": [0.3, 0.3, 0.3], "max": [0.396, 0.396, 0.396],
                             "velocity": [0.85, 0.0, 0.0]},
@@ -198,7 +201,15 @@ def test_bad_adaptive_keys_are_refused_with_the_fix(keys, message):
 
 
 def test_a_fixed_step_scene_keeps_its_hash_keys():
-    assert "adaptive" not in parse_scene(DROP).to_dict()["simulation"]
+    from weir import state
+
+    fixed = parse_scene(DROP).to_dict()
+    assert fixed["simulation"]["adaptive"] is False and "cfl" not in fixed["simulation"]
+    # a fixed-step bake from before adaptive steps (no adaptive key) hashes the same
+    before = {**fixed, "simulation": {k: v for k, v in fixed["simulation"].items()
+                                      if k != "adaptive"}}
+    assert state.scene_hash(before) == state.scene_hash(fixed)
+    assert parse_scene(before).simulation.adaptive  # read now, it is adaptive: another scene
     keys = parse_scene(adaptive(DROP)).to_dict()["simulation"]
     assert keys["adaptive"] is True and keys["cfl"] == 0.4
     # bounds written as their defaults are the defaults: a resume still matches
@@ -246,9 +257,9 @@ def test_a_paddle_pushes_water_with_adaptive_steps_and_none_crosses_it(tmp_path,
     text = (PADDLE.replace('scale = [0.05, 0.3, 0.3]', 'scale = [0.05, 0.3, 0.3]\nsampling = "random"')
             .replace("frames = 10", "frames = 5"))
     ahead = {}
-    for name, scene in (("fixed", text),
-                        ("adaptive", text.replace("time_step = 0.001",
-                                                  "time_step = 0.001\nadaptive = true"))):
+    for name, scene in (("fixed", text.replace("time_step = 0.001",
+                                               "time_step = 0.001\nadaptive = false")),
+                        ("adaptive", text)):
         path = tmp_path / f"{name}.toml"
         path.write_text(scene)
         result = bake(load_scene(path, {"simulation": {"method": method, "threads": 2}}),
@@ -278,3 +289,19 @@ def test_a_threshold_no_step_can_meet_stops_the_bake_and_names_it(tmp_path):
                                               r".*density_error_p99 = 1e-07; raise those "
                                               r"thresholds or max_iterations"):
         bake(parse_scene(table), tmp_path / "bake", progress=False)
+
+
+def test_a_fixed_step_bake_resumed_under_the_adaptive_default_says_what_to_add(tmp_path):
+    """A bake made with fixed steps, before adaptive ones were the default,
+    resumed from a scene file without ``adaptive``: the scene now reads as
+    adaptive, and the refusal says to add adaptive = false."""
+    table = {**DROP, "simulation": {**DROP["simulation"], "frames": 2}}
+    out = tmp_path / "bake"
+    bake(parse_scene(table), out, frames=1, progress=False)
+    unset = {**table, "simulation": {k: v for k, v in table["simulation"].items()
+                                     if k != "adaptive"}}
+    with pytest.raises(WeirError, match=r"\(\[simulation\] adaptive, \[simulation\] cfl\); it "
+                                        r"took fixed steps; .* add adaptive = false to "
+                                        r"\[simulation\]"):
+        bake(parse_scene(unset), out, progress=False, resume=True)
+    assert bake(parse_scene(table), out, progress=False, resume=True).status == "complete"

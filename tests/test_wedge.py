@@ -359,7 +359,8 @@ def test_an_unreachable_scheduler_is_one_clear_line(run_weir, write_scene, scene
 def test_a_variant_that_blows_up_is_reported_and_the_other_completes(run_weir, write_scene,
                                                                      scene_dict, tmp_path):
     out = tmp_path / "wedge"
-    # 30 m/s crosses more than half the support radius (0.05 m) in one 2 ms step
+    # 30 m/s crosses more than half the support radius (0.05 m) in one fixed 2 ms step
+    scene_dict["simulation"]["adaptive"] = False
     result = run_weir("wedge", write_scene(scene_dict), "--out", out, "--vary",
                       "fluid_box.1.velocity=[0,0,0],[30,0,0]", "-q", timeout=300)
     assert result.returncode == 1

@@ -60,10 +60,10 @@ class WeirSettings(bpy.types.PropertyGroup):
                              precision=4, unit="TIME_ABSOLUTE",
                              description="Solver time step in seconds; with Adaptive "
                                          "Steps, the first step")
-    adaptive_steps: BoolProperty(name="Adaptive Steps", default=False,
+    adaptive_steps: BoolProperty(name="Adaptive Steps", default=True,
                                  description="Each step as long as the flow allows; a step "
-                                             "that fails is taken again at half the size "
-                                             "(not with rigid bodies)")
+                                             "that fails is taken again at half the size. "
+                                             "Off: every step is Time Step long")
     frame_start: IntProperty(name="Start", default=1, description="First baked frame")
     frame_end: IntProperty(name="End", default=50, description="Last baked frame")
     method: EnumProperty(name="Method", items=METHODS, default=methods.NAMES[0])

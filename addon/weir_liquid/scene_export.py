@@ -274,7 +274,7 @@ def scene_tables(scene: bpy.types.Scene, domain: bpy.types.Object) -> dict:
                        "frames": s.frame_end - s.frame_start + 1, "threads": int(s.threads),
                        "method": s.method, "surface_tension": single(s.surface_tension),
                        "gravity": [single(g * unit) for g in scene.gravity],
-                       **({"adaptive": True} if s.adaptive_steps else {})},
+                       "adaptive": bool(s.adaptive_steps)},
         "fluid": {"rest_density": single(s.rest_density),
                   "kinematic_viscosity": single(s.kinematic_viscosity)},
         "container": {"min": lo, "max": hi},

@@ -193,9 +193,13 @@ def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, An
             changed.append("it was baked by a Weir that did not record the content of the "
                            "mesh files it reads")
         what = ", ".join(changed) if changed else "its parameters"
+        fix = "bake again without --resume, or restore the scene"
+        baked = (record.get("parameters") or {}).get("simulation") or {}
+        if "[simulation] adaptive" in changed and not baked.get("adaptive"):
+            fix = ("it took fixed steps; adaptive steps are the default now, so to go on with "
+                   "fixed ones add adaptive = false to [simulation], or " + fix)
         raise WeirError(f"cannot resume the bake in {out}: the scene differs from the one "
-                        f"it was baked with ({what}); bake again without --resume, or "
-                        "restore the scene")
+                        f"it was baked with ({what}); {fix}")
     return snapshot, record
 
 

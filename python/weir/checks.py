@@ -211,7 +211,8 @@ def _check_steps_per_frame(scene: Scene) -> None:
 def _check_viscous_step(scene: Scene) -> None:
     sim, nu, xsph = scene.simulation, scene.fluid.kinematic_viscosity, scene.fluid.xsph
     limit = viscous_step(sim.particle_radius, nu)
-    # adaptive: its shortest step, then its first; fixed: the one step
+    # adaptive: its shortest step, then its first (weir.timestep keeps the
+    # others within both limits); fixed: the one step
     steps = ((("min_time_step", scene.min_step, ""),
               ("time_step", sim.time_step, ", the first step,"))
              if sim.adaptive else (("time_step", scene.step_time, ""),))
@@ -222,12 +223,11 @@ def _check_viscous_step(scene: Scene) -> None:
                   f"particle_radius = {sim.particle_radius:g} m (0.125 (2r)^2 / nu, Morris et "
                   f"al. 1997); set {what} to at most {limit:.3g} s"
                   + ("" if sim.adaptive else " or adaptive = true") + ", or lower the viscosity")
-    what, longest = ("max_time_step", scene.max_step) if sim.adaptive else ("time_step",
-                                                                             scene.step_time)
-    if xsph * longest > 1.0 + STEP_SLACK:
-        _fail(scene.path, f"[fluid] xsph = {xsph:g} 1/s would smooth more than a particle's "
-              f"whole velocity in a step of {longest:.4g} s ({what}); set xsph to at most "
-              f"{1.0 / longest:.3g} 1/s or {what} to at most {1.0 / xsph:.3g} s")
+        if xsph * dt > 1.0 + STEP_SLACK:
+            _fail(scene.path, f"[fluid] xsph = {xsph:g} 1/s would smooth more than a particle's "
+                  f"whole velocity in a step of {dt:.4g} s ({what}{which.rstrip(',')}); set xsph "
+                  f"to at most "
+                  f"{1.0 / dt:.3g} 1/s or {what} to at most {1.0 / xsph:.3g} s")
 
 
 def _check_adaptive(scene: Scene) -> None:

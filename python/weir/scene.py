@@ -193,7 +193,7 @@ class Scene:
 def _asdict(table: Any) -> dict[str, Any]:
     out = {k: v for k, v in dataclasses.asdict(table).items() if v is not None}
     if isinstance(table, Simulation) and not table.adaptive:
-        for key in _ADAPTIVE:  # as scenes before adaptive steps hash
+        for key in _ADAPTIVE[1:]:  # what fixed steps do not use
             out.pop(key, None)
     elif isinstance(table, Simulation):  # a bound given as its default is the default
         for key, default in zip(("min_time_step", "max_time_step"), _step_bounds(table)):

@@ -92,7 +92,9 @@ class Snapshot:
 
 
 def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
-    """``Scene.to_dict()`` without the keys that a resume may change."""
+    """``Scene.to_dict()`` without the keys that a resume may change, and
+    without ``adaptive = false``, so that fixed-step bakes made before
+    adaptive steps hash as they did."""
     out = {}
     for table, value in parameters.items():
         free = _FREE_KEYS.get(table, ())
@@ -100,6 +102,8 @@ def simulated_parameters(parameters: dict[str, Any]) -> dict[str, Any]:
             continue
         out[table] = ({k: v for k, v in value.items() if k not in free}
                       if isinstance(value, dict) else value)
+    if out.get("simulation", {}).get("adaptive") is False:
+        del out["simulation"]["adaptive"]
     return out
 
 

@@ -131,7 +131,7 @@ class Simulation:
     surface_tension: float = schema.key(schema.number, 0.0, schema.within(0, 1e4))
     friction: float = schema.key(schema.number, 0.0, schema.closed_interval(0, 1))
     kernel: str = schema.key(schema.string, "cubic", schema.one_of(*KERNELS))
-    adaptive: bool = schema.key(schema.boolean, False)
+    adaptive: bool = schema.key(schema.boolean, True)
     cfl: float = schema.key(schema.number, 0.4, schema.within(0.01, 1.0))
     min_time_step: float | None = schema.key(schema.number, None, schema.within(1e-7, 1.0, "s"))
     max_time_step: float | None = schema.key(schema.number, None, schema.within(1e-6, 10.0, "s"))

@@ -7,8 +7,9 @@ Gissler, Teschner, "Boundary handling and adaptive time-stepping for
 PCISPH", VRIPHYS 2010: the fastest particle moves at most ``cfl`` spacings d
 in a step, dt <= cfl d / v_max, and the largest acceleration at most a
 quarter of sqrt(d / a_max) in time, dt <= 0.25 sqrt(d / a_max), both from
-the step before; and the viscous term's dt <= 0.125 (2r)^2 / nu (Morris,
-Fox, Zhu 1997); within ``min_time_step`` and ``max_time_step``. Within
+the step before; the viscous term's dt <= 0.125 (2r)^2 / nu (Morris,
+Fox, Zhu 1997) and XSPH's dt <= 1 / xsph; within ``min_time_step`` and
+``max_time_step``. Within
 those the step grows by ``GROWTH`` while the corrections stop at
 ``min_iterations`` and shrinks by ``SHRINK`` when they take more than
 ``SLOW`` beyond it, since PCISPH's iterations grow with the step.
@@ -21,10 +22,11 @@ on a wall or on liquid by more than about a tenth of the spacing in one step
 (a flat impact, bench/impact.py), and no speed bound known in advance says
 when that happens; the retry finds it.
 
-Frames land on their times k / fps: a step that would pass the frame's end
-is cut there, and one that would leave less than half a step is split into
-two equal halves, so no step is a sliver (PCISPH removes what compression is
-left in one step, and in a sliver that makes a kick).
+Frames land on their times k / fps: what is left of the frame is split into
+the fewest equal steps no longer than the one proposed, so no step is a
+sliver (PCISPH removes what compression is left in one step, and in a
+sliver that makes a kick) and none jumps in size at a frame's end (PCISPH's
+pressure lags a change of step, and a floating body feels it).
 """
 from __future__ import annotations
 
@@ -67,6 +69,9 @@ class Steps:
         self.min_iterations, self.max_iterations = params.min_iterations, params.max_iterations
         self.thresholds = (params.density_error, params.density_error_p99)
         self.viscous = viscous_step(params.particle_radius, params.viscosity)
+        xsph = getattr(params, "xsph", 0.0)
+        #: XSPH's average takes at most the whole velocity difference in a step.
+        self.smoothing = (1.0 - 1e-9) / xsph if xsph > 0.0 else math.inf
         #: The next step's size before it is fitted to the frame, s.
         self.proposal = self.fixed
         #: The last step's size, s (what the emitters count from).
@@ -86,11 +91,10 @@ class Steps:
             return self.fixed, step * self.fixed
         end = self.frame_end(frame)
         left = end - time
-        dt = self.proposal
-        if dt >= left * (1.0 - 1e-9):
+        n = math.ceil(left / self.proposal * (1.0 - 1e-9))
+        if n <= 1:
             return left, end
-        if dt > 0.5 * left:
-            dt = 0.5 * left
+        dt = left / n
         return dt, time + dt
 
     def limit(self, dt: float) -> float:
@@ -119,7 +123,7 @@ class Steps:
         if not self.adaptive:
             return
         d = self.spacing
-        bound = min(self.hi, self.viscous)
+        bound = min(self.hi, self.viscous, self.smoothing)
         if stats.max_speed > 0.0:
             bound = min(bound, self.cfl * d / stats.max_speed)
         if stats.max_acceleration > 0.0:
