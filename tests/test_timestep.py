@@ -152,7 +152,7 @@ def test_an_adaptive_dam_break_matches_the_fixed_step_one(tmp_path):
     # four spacings thick) to T = t sqrt(2 g / a) = 2.03
     a, d = 0.146, 2 * R
     table = {"simulation": {"particle_radius": R, "time_step": 0.0005, "fps": 200,
-                            "frames": 35, "threads": 2},
+                            "frames": 35, "threads": 2, "adaptive": False},
              "container": {"min": [0, 0, 0], "max": [4 * a, 4 * d, 2.5 * a]},
              "fluid_box": [{"min": [0, 0, 0], "max": [a, 4 * d, 2 * a]}]}
     fronts = {}

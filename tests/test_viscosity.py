@@ -108,7 +108,7 @@ def dam(step: float, nu: float, xsph: float = 10.0) -> dict:
     """A viscous dam break: 0.1 x 0.1 x 0.2 m of liquid (r = 4 mm) released
     in a 0.5 m tank, to T = t sqrt(2 g / a) = 2.5 (a = 0.1 m: 0.25 s)."""
     return {"simulation": {"particle_radius": 0.004, "time_step": step, "fps": 40, "frames": 10,
-                           "threads": 2},
+                           "threads": 2, "adaptive": False},
             "fluid": {"kinematic_viscosity": nu, "xsph": xsph},
             "container": {"min": [0.0, 0.0, 0.0], "max": [0.5, 0.1, 0.3]},
             "fluid_box": [{"min": [0.0, 0.0, 0.0], "max": [0.1, 0.1, 0.2]}]}
@@ -206,3 +206,23 @@ def test_the_steps_know_the_viscous_limit():
             viscosity=nu))
     assert steps(0.01).viscous == pytest.approx(0.125 * 0.008**2 / 0.01)
     assert math.isinf(steps(0.0).viscous)
+
+
+def test_adaptive_steps_keep_to_xsph_rather_than_refuse_a_long_frame(tmp_path):
+    """At 5 fps a frame is 0.2 s, twice what the default xsph (10 1/s)
+    allows a step: the scene is accepted and no step is longer than 0.1 s;
+    a fixed step that long is refused."""
+    table = dam(0.001, 0.0)
+    table["simulation"].update(adaptive=True, fps=5, frames=1)
+    table["container"]["max"] = [0.5, 0.1, 0.3]
+    table["fluid_box"] = [{"min": [0.0, 0.0, 0.0], "max": [0.5, 0.1, 0.008]}]  # one layer at rest
+    scene = parse_scene(table)
+    assert Steps(scene, SolverParams(particle_radius=0.004, time_step=0.001, box_min=(0, 0, 0),
+                                     box_max=(1, 1, 1), xsph=10.0)).smoothing == pytest.approx(0.1)
+    bake(scene, tmp_path / "b", progress=False)
+    row = json.loads((tmp_path / "b" / "frames.jsonl").read_text().splitlines()[0])["stats"]
+    assert row["time_step_max"] <= 0.1 and row["steps"] * row["time_step_mean"] == pytest.approx(0.2)
+    table["simulation"].update(adaptive=False, time_step=0.2)
+    with pytest.raises(SceneError, match=r"xsph = 10 1/s would smooth more than a particle's "
+                                         r"whole velocity in a step of 0.2 s \(time_step\)"):
+        parse_scene(table)
