@@ -253,6 +253,8 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
     const float cw = (float)(2.0 * s->prm.viscosity / s->prm.rest_density);
     const float cx = (float)(s->prm.xsph * s->prm.mass / s->prm.rest_density);
     const float kappa = (float)s->prm.surface_tension;
+    /* no viscosity, XSPH or cohesion: their neighbour sums are zero, skip them */
+    const int smooth = cv != 0.0f || cx != 0.0f || kappa != 0.0f;
     const float gx = (float)s->prm.gravity[0], gy = (float)s->prm.gravity[1],
                 gz = (float)s->prm.gravity[2];
     const double gnorm = sqrt(gx * gx + gy * gy + gz * gz);
@@ -274,7 +276,8 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
 #pragma omp for schedule(dynamic, 1)
         for (int64_t a = 0; a < g->nact; a++) {
             halo_copy(&s->nl, a, p->pos, n, 3, hx);
-            halo_copy(&s->nl, a, p->vel, n, 3, hu);
+            if (smooth)
+                halo_copy(&s->nl, a, p->vel, n, 3, hu);
             if (boff[g->act_first[a]] < boff[g->act_first[a + 1]]) {
                 boundary_halo(s, a, bx);
                 if (s->moving)
@@ -286,10 +289,11 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
                        sizeof(double) * 6 * (size_t)s->bnd.nbody);
             const int64_t first = g->act_first[a];
             for (int64_t i = first; i < g->act_first[a + 1]; i++) {
-                float sum[9], sup[3];
+                float sum[9] = {0.0f}, sup[3];
                 const float vi[3] = {p->vel[i], p->vel[n + i], p->vel[2 * n + i]};
-                visc_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first, &ker, sum);
-                if (boff[i + 1] > boff[i])
+                if (smooth)
+                    visc_sum(hx, hy, hz, hu, hv, hw, nb, off[i], off[i + 1], i - first, &ker, sum);
+                if (smooth && boff[i + 1] > boff[i])
                     boundary_visc(s, bx, bc, bnb, boff[i], boff[i + 1], x[i], y[i], z[i], vi,
                                   cx, cv, s->moving ? s->body_acc_ext + 6 * s->bnd.nbody * a : NULL,
                                   sum);

@@ -168,6 +168,24 @@ def test_steps_are_the_same_for_every_thread_count():
     assert states[0][2] == states[1][2]
 
 
+def test_a_liquid_without_viscosity_or_smoothing_skips_their_sums_and_moves_the_same():
+    """With nu, xsph and cohesion all 0 the core skips their neighbour sums:
+    the same steps, bit for bit, as with an XSPH rate too small to show
+    (1e-30 1/s), which still sums them."""
+    d = H / 2
+    axes = [d / 2 + d * np.arange(k) for k in (20, 12, 10)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    vel = np.random.default_rng(3).normal(0.0, 0.2, pts.shape)
+    states = []
+    for xsph in (0.0, 1e-30):
+        sim = Solver(_params(threads=2, viscosity=0.0, xsph=xsph), pts, vel)
+        for _ in range(5):
+            sim.step()
+        states.append((sim.pos.copy(), sim.vel.copy()))
+    assert np.array_equal(states[0][0], states[1][0])
+    assert np.array_equal(states[0][1], states[1][1])
+
+
 def _has_avx2():
     cpuinfo = Path("/proc/cpuinfo")
     return cpuinfo.exists() and " avx2" in cpuinfo.read_text()

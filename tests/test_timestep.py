@@ -300,7 +300,7 @@ def test_a_fixed_step_bake_resumed_under_the_adaptive_default_says_what_to_add(t
     bake(parse_scene(table), out, frames=1, progress=False)
     unset = {**table, "simulation": {k: v for k, v in table["simulation"].items()
                                      if k != "adaptive"}}
-    with pytest.raises(WeirError, match=r"\(\[simulation\] adaptive, \[simulation\] cfl\); it "
+    with pytest.raises(WeirError, match=r"\(\[simulation\] adaptive\); it "
                                         r"took fixed steps; .* add adaptive = false to "
                                         r"\[simulation\]"):
         bake(parse_scene(unset), out, progress=False, resume=True)
