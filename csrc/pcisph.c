@@ -280,9 +280,11 @@ static void external_forces(const weir_sim *s, weir_particles *p, const sums_t *
                 halo_copy(&s->nl, a, p->vel, n, 3, hu);
             if (boff[g->act_first[a]] < boff[g->act_first[a + 1]]) {
                 boundary_halo(s, a, bx);
-                if (s->moving)
+                /* velocities and normals: only the viscous sums read them */
+                if (smooth && s->moving)
                     halo_copy(&s->bnl, a, s->bnd.vel, s->bnd.n, 3, bx + 5 * bc);
-                halo_copy(&s->bnl, a, s->bnd.normal, s->bnd.n, 3, bx + 8 * bc);
+                if (smooth)
+                    halo_copy(&s->bnl, a, s->bnd.normal, s->bnd.n, 3, bx + 8 * bc);
             }
             if (s->moving)
                 memset(s->body_acc_ext + 6 * s->bnd.nbody * a, 0,

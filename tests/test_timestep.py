@@ -47,6 +47,7 @@ def test_steps_land_on_the_frame_and_leave_no_sliver():
     scene = parse_scene(adaptive(DROP))
     sizes = Steps(scene, type("P", (), {"spacing": 2 * R, "support_radius": 4 * R,
                                         "particle_radius": R, "viscosity": 1e-6,
+                                        "xsph": 10.0,
                                         "min_iterations": 3, "max_iterations": 50,
                                         "density_error": 0.01,
                                         "density_error_p99": 0.01})())

@@ -196,9 +196,8 @@ def _resume_point(scene: Scene, out: Path) -> tuple[state.Snapshot, dict[str, An
         fix = "bake again without --resume, or restore the scene"
         baked = (record.get("parameters") or {}).get("simulation") or {}
         if "[simulation] adaptive" in changed and not baked.get("adaptive"):
-            changed = [c for c in changed  # what adaptive steps bring along with them
-                       if c not in ("[simulation] cfl", "[simulation] min_time_step",
-                                    "[simulation] max_time_step") or c[13:] in baked]
+            brought = {"cfl", "min_time_step", "max_time_step"} - set(baked)  # with adaptive
+            changed = [c for c in changed if c.removeprefix("[simulation] ") not in brought]
             what = ", ".join(changed)
             fix = ("it took fixed steps; adaptive steps are the default now, so to go on with "
                    "fixed ones add adaptive = false to [simulation], or " + fix)

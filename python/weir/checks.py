@@ -34,6 +34,12 @@ def viscous_step(radius: float, nu: float) -> float:
     return VISCOUS_FACTOR * (2.0 * radius) ** 2 / nu if nu > 0.0 else math.inf
 
 
+def smoothing_step(xsph: float) -> float:
+    """The longest step in which XSPH's average at rate ``xsph`` (1/s) takes
+    at most the whole velocity difference, s (inf for xsph = 0)."""
+    return 1.0 / xsph if xsph > 0.0 else math.inf
+
+
 def _check_has_fluid(scene: Scene) -> None:
     if not scene.fluid_boxes and not scene.fluid_meshes and not scene.emitters:
         _fail(scene.path, "the scene has no fluid: add at least one [[fluid_box]], "
@@ -223,7 +229,7 @@ def _check_viscous_step(scene: Scene) -> None:
                   f"particle_radius = {sim.particle_radius:g} m (0.125 (2r)^2 / nu, Morris et "
                   f"al. 1997); set {what} to at most {limit:.3g} s"
                   + ("" if sim.adaptive else " or adaptive = true") + ", or lower the viscosity")
-        if xsph * dt > 1.0 + STEP_SLACK:
+        if dt > smoothing_step(xsph) * (1.0 + STEP_SLACK):
             _fail(scene.path, f"[fluid] xsph = {xsph:g} 1/s would smooth more than a particle's "
                   f"whole velocity in a step of {dt:.4g} s ({what}{which.rstrip(',')}); set xsph "
                   f"to at most "

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 
-from .checks import MAX_SUPPORT_FRACTION, viscous_step
+from .checks import MAX_SUPPORT_FRACTION, smoothing_step, viscous_step
 
 #: Ihmsen et al. 2010's factor of the force condition.
 FORCE_FACTOR = 0.25
@@ -69,9 +69,7 @@ class Steps:
         self.min_iterations, self.max_iterations = params.min_iterations, params.max_iterations
         self.thresholds = (params.density_error, params.density_error_p99)
         self.viscous = viscous_step(params.particle_radius, params.viscosity)
-        xsph = getattr(params, "xsph", 0.0)
-        #: XSPH's average takes at most the whole velocity difference in a step.
-        self.smoothing = (1.0 - 1e-9) / xsph if xsph > 0.0 else math.inf
+        self.smoothing = smoothing_step(params.xsph) * (1.0 - 1e-9)  # within the core's check
         #: The next step's size before it is fitted to the frame, s.
         self.proposal = self.fixed
         #: The last step's size, s (what the emitters count from).
